@@ -1,0 +1,28 @@
+# maprecog: `make run` recognises a bundled log against the bundled maps; `make test` runs the tests.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: run test lint maps bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/maprecog run --maps maps/ --scans scans/study.csv
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check maprecog cli tests scripts
+
+maps: $(STAMP)
+	$(BIN)/python scripts/make_environments.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis

@@ -1,0 +1,1 @@
+"""The maprecog command line (installed as the ``maprecog_cli`` package)."""

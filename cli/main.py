@@ -1,0 +1,18 @@
+"""Entry point: the ``maprecog`` command group. Commands live one per module."""
+
+from __future__ import annotations
+
+import click
+
+from maprecog_cli.run import run
+from maprecog_cli.simulate import simulate
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="maprecog")
+def cli() -> None:
+    """Tell a robot which of its occupancy-grid maps it is on, from laser scans and odometry."""
+
+
+cli.add_command(run)
+cli.add_command(simulate)

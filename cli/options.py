@@ -1,0 +1,150 @@
+"""Options shared by commands, written once as decorators, and their conversion."""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+
+import click
+
+from maprecog.config import COV_NORMS, LASER_MODELS, LIKELIHOODS, MOTION_MODELS
+
+
+def _compose(*decorators):
+    def apply(command):
+        for decorator in reversed(decorators):
+            command = decorator(command)
+        return command
+
+    return apply
+
+
+scan_options = _compose(
+    click.option("--scans", required=True, metavar="PATH",
+                 help="Scan log (CSV v1; '-' reads stdin as it arrives)."),
+    click.option("--format", "scan_format", default=None, metavar="NAME",
+                 help="Force the scan-log format instead of guessing it from the file name."),
+)
+
+amcl_options = _compose(
+    click.option("--params", "params_file", type=click.Path(dir_okay=False), default=None,
+                 help="nav2 params YAML (amcl: ros__parameters:) or a flat mapping of AMCL parameters."),
+    click.option("--laser-model-type", type=click.Choice(LASER_MODELS), default=None,
+                 help="Laser model (nav2 laser_model_type)."),
+    click.option("--robot-model-type", type=click.Choice(MOTION_MODELS), default=None,
+                 help="Odometry motion model (nav2 robot_model_type)."),
+    click.option("--max-particles", type=click.IntRange(1), default=None,
+                 help="Particles of the global (uniform) start, and the KLD upper bound."),
+    click.option("--min-particles", type=click.IntRange(1), default=None,
+                 help="KLD lower bound on the particle count."),
+    click.option("--max-beams", type=click.IntRange(2), default=None,
+                 help="Beams used per scan (nav2 max_beams)."),
+    click.option("--laser-pose", default=None, metavar="X,Y,YAW",
+                 help="Laser mounting pose on the base (m, m, rad)."),
+    click.option("--set", "overrides", multiple=True, metavar="NAME=VALUE",
+                 help="Any AMCL parameter by its nav2 name, e.g. --set alpha1=0.05; repeatable."),
+    click.option("--seed", type=int, default=0, show_default=True,
+                 help="Seed of all random draws: the same seed gives the same JSON."),
+    click.option("--threads", type=click.IntRange(0), default=0,
+                 help="Threads that advance the maps' filters (0: one per core)."),
+)
+
+belief_options = _compose(
+    click.option("--likelihood", type=click.Choice(LIKELIHOODS), default="evidence",
+                 show_default=True, help="Observation likelihood of a map's particle cloud."),
+    click.option("--cov-norm", type=click.Choice(COV_NORMS), default="diag", show_default=True,
+                 help="Norm of the pose covariance in the covariance likelihoods."),
+    click.option("--threshold", type=click.FloatRange(0.5, 1.0, min_open=True), default=0.95,
+                 show_default=True, help="Belief at which the run decides."),
+    click.option("--no-stop", is_flag=True,
+                 help="Keep updating the belief to the end of the log after deciding."),
+)
+
+output_options = _compose(
+    click.option("--json", "as_json", is_flag=True, help="Print one JSON document (see README)."),
+    click.option("--jsonl", is_flag=True,
+                 help="Print one JSON line per filter update as it happens, then the result."),
+    click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
+                 help="Write the result to this file (atomically) instead of stdout."),
+    click.option("--progress/--no-progress", default=None,
+                 help="Progress bar on stderr (default: when stderr is a terminal)."),
+)
+
+
+def _parse_value(text: str):
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def build_run_params(
+    params_file, laser_model_type, robot_model_type, max_particles, min_particles, max_beams,
+    laser_pose, overrides, seed, threads, likelihood, cov_norm, threshold, no_stop,
+):
+    """RunParams from the defaults, then the params file, then the command line."""
+    from maprecog.config import (
+        AmclParams,
+        BeliefParams,
+        RunParams,
+        amcl_params_from_mapping,
+        read_params_file,
+    )
+    from maprecog.errors import ConfigError
+
+    amcl = read_params_file(params_file) if params_file else AmclParams()
+    changes = {}
+    for item in overrides:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError(f"--set takes NAME=VALUE, not {item!r}")
+        changes[name.strip()] = _parse_value(value)
+    named = {
+        "laser_model_type": laser_model_type,
+        "robot_model_type": robot_model_type,
+        "max_particles": max_particles,
+        "min_particles": min_particles,
+        "max_beams": max_beams,
+    }
+    changes.update({k: v for k, v in named.items() if v is not None})
+    if laser_pose is not None:
+        try:
+            changes["laser_pose"] = tuple(float(v) for v in laser_pose.split(","))
+        except ValueError as err:
+            raise ConfigError(f"--laser-pose takes X,Y,YAW, not {laser_pose!r}") from err
+    if changes:
+        amcl = amcl_params_from_mapping(changes, source=None, base=amcl)
+    belief = BeliefParams(likelihood=likelihood, cov_norm=cov_norm, threshold=threshold,
+                          stop=not no_stop)
+    return RunParams(amcl=amcl, belief=belief, seed=seed, threads=threads)
+
+
+class _NoBar:
+    def wrap(self, iterable):
+        return iterable
+
+
+class _Bar:
+    def __init__(self, bar) -> None:
+        self.bar = bar
+
+    def wrap(self, iterable):
+        for item in iterable:
+            self.bar.update(1)
+            yield item
+
+
+@contextlib.contextmanager
+def progress_bar(enabled: bool | None, label: str):
+    """A tqdm bar counting scans on stderr; off when stderr is not a terminal."""
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    if not enabled:
+        yield _NoBar()
+        return
+    from tqdm import tqdm
+
+    with tqdm(desc=str(label), unit=" scans", file=sys.stderr, leave=False) as bar:
+        yield _Bar(bar)

@@ -1,0 +1,85 @@
+"""``maprecog run``: recognise which map a scan log was recorded on."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from maprecog_cli.common import DataError, reports_errors
+from maprecog_cli.options import (
+    amcl_options,
+    belief_options,
+    build_run_params,
+    output_options,
+    progress_bar,
+    scan_options,
+)
+
+
+@click.command()
+@click.option(
+    "--maps", "map_paths", multiple=True, required=True, metavar="PATH",
+    help="Folder of map_server YAML maps (every *.yaml is a candidate) or a YAML file; repeatable.",
+)
+@scan_options
+@amcl_options
+@belief_options
+@output_options
+@reports_errors
+def run(map_paths, scans, scan_format, as_json, jsonl, output, progress, **options) -> None:
+    """Run AMCL on every candidate map over the scan log and rank the maps.
+
+    Prints the ranking (rank, map, belief), the number of filter updates until
+    one map's belief reached the threshold, and the winner's pose on its map.
+    Exit status 0 when the log was processed (decided or not), 2 on bad input.
+
+    Example:
+
+        maprecog run --maps maps/ --scans scans/study.csv
+
+        maprecog run --maps maps/ --scans log.csv --json | jq .winner
+
+        robot_scans | maprecog run --maps maps/ --scans - --jsonl
+    """
+    from maprecog.io.mapserver import read_maps
+    from maprecog.io.registry import open_scans
+    from maprecog.recognise import recognise
+    from maprecog.report import dump_json, format_text, result_to_dict, step_to_dict
+
+    if as_json and jsonl:
+        raise DataError("--json and --jsonl exclude each other")
+    params = build_run_params(**options)
+    grids = read_maps(map_paths)
+    stream = open_scans(scans, scan_format)
+
+    def emit_step(record) -> None:
+        dump_json({"type": "step", **step_to_dict(record)}, sys.stdout, indent=None)
+
+    with progress_bar(progress and not jsonl, scans) as bar:
+        result = recognise(
+            grids, bar.wrap(stream), params, on_step=emit_step if jsonl else None
+        )
+    if jsonl:
+        dump_json({"type": "result", **result_to_dict(result)}, sys.stdout, indent=None)
+        return
+    text = None if as_json else format_text(result) + "\n"
+    write_result(output, text, result_to_dict(result) if as_json else None)
+
+
+def write_result(output, text: str | None, doc: dict | None) -> None:
+    """Write the text or JSON result to stdout, or atomically to ``output``."""
+    from maprecog.io.atomic import atomic_write
+    from maprecog.report import dump_json
+
+    if output is None:
+        if doc is not None:
+            dump_json(doc, sys.stdout)
+        else:
+            sys.stdout.write(text)
+        return
+    with atomic_write(output, "w", encoding="utf-8") as handle:
+        if doc is not None:
+            dump_json(doc, handle)
+        else:
+            handle.write(text)

@@ -1,0 +1,287 @@
+"""One AMCL filter on one map: the driver that owns buffers and calls the kernels.
+
+A :class:`MapFilter` is built once per map and run; it allocates every buffer
+up front, so an update only calls kernels. Per scan, the beams are prepared
+once for all maps by :class:`LaserFrame` (beam selection as nav2 does it,
+no-return handling, endpoints in the base frame).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from maprecog.config import AmclParams
+from maprecog.errors import MapError
+from maprecog.grid import OccupancyGrid
+from maprecog.kernels import field, motion, resample, sensor, stats
+from maprecog.scans import ScanGeometry
+
+
+# A filter has converged when its heaviest cluster holds this share of the weight
+# and that cluster's var_x + var_y is below this (m^2): only then may its map be
+# decided on (a uniform start's belief would otherwise decide on map structure).
+CONVERGED_WEIGHT = 0.9
+CONVERGED_VARIANCE = 0.25
+# Particles on which the map evidence is scored with the beam model.
+EVIDENCE_SAMPLES = 256
+
+
+def _next_power_of_two(n: int) -> int:
+    return 1 << max(1, math.ceil(math.log2(max(n, 2))))
+
+
+def model_range_limits(params: AmclParams, geometry: ScanGeometry) -> tuple[float, float]:
+    """(range_min, range_max) the sensor model uses, as nav2 derives them."""
+    range_min = max(geometry.range_min, params.laser_min_range)
+    range_max = params.laser_max_range if params.laser_max_range > 0 else geometry.range_max
+    return range_min, range_max
+
+
+def selected_beams(n_beams: int, max_beams: int) -> np.ndarray:
+    """Indices nav2 uses: every ``(n - 1) // (max_beams - 1)``-th beam, from beam 0."""
+    step = max((n_beams - 1) // (max_beams - 1), 1)
+    return np.arange(0, n_beams, step, dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class LaserFrame:
+    """One scan, prepared for the sensor models (shared by all maps)."""
+
+    valid_x: np.ndarray  # endpoints of valid beams in the base frame (m)
+    valid_y: np.ndarray
+    cos_b: np.ndarray  # bearings of all selected beams, in the laser frame
+    sin_b: np.ndarray
+    ranges: np.ndarray  # selected ranges, no-return replaced by the model's range_max
+    range_max: float
+
+    @classmethod
+    def build(cls, ranges: np.ndarray, geometry: ScanGeometry, params: AmclParams) -> LaserFrame:
+        index = selected_beams(geometry.n_beams, params.max_beams)
+        bearings = geometry.angle_min + geometry.angle_increment * index
+        picked = np.asarray(ranges, dtype=np.float64)[index]
+        range_min, range_max = model_range_limits(params, geometry)
+        with np.errstate(invalid="ignore"):
+            valid = (
+                np.isfinite(picked)
+                & (picked > range_min)
+                & (picked < geometry.range_max)
+                & (picked < range_max)
+            )
+        model_ranges = np.where(valid, picked, range_max)
+        lx, ly, lyaw = params.laser_pose
+        angle = bearings[valid] + lyaw
+        r = picked[valid]
+        return cls(
+            valid_x=np.ascontiguousarray(lx + r * np.cos(angle)),
+            valid_y=np.ascontiguousarray(ly + r * np.sin(angle)),
+            cos_b=np.cos(bearings),
+            sin_b=np.sin(bearings),
+            ranges=np.ascontiguousarray(model_ranges),
+            range_max=range_max,
+        )
+
+
+@dataclass(frozen=True)
+class FilterStep:
+    """What one filter update reports to the recogniser."""
+
+    log_evidence: float  # log p(z_t | z_1:t-1, map), tempered beam model (see _beam_evidence)
+    converged: bool  # one cluster holds the weight and the cloud is tight
+    particles: int
+    not_free: int  # particles on cells that are not free
+    pose: tuple[float, float, float]  # heaviest cluster mean, map frame
+    covariance: np.ndarray  # 3x3 over x, y, yaw (nav2's /amcl_pose layout)
+    clusters: int
+
+
+class MapFilter:
+    """AMCL with global (uniform) initialisation on one map."""
+
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        params: AmclParams,
+        range_max: float,
+        seed: int,
+        evidence_temperature: float = 0.1,
+    ) -> None:
+        self.grid = grid
+        self.evidence_temperature = evidence_temperature
+        self.params = params
+        self.range_max = range_max
+        res = grid.resolution
+        self.resolution = res
+        self.free = grid.free_mask
+        self.free_cells = np.flatnonzero(self.free.ravel()).astype(np.int64)
+        if self.free_cells.size == 0:
+            raise MapError("the map has no free cell to place particles on", path=grid.source)
+        self._build_model_tables()
+        cap = params.particle_budget(grid.free_area)
+        self.capacity = cap
+        self.x, self.y, self.t = (np.empty(cap) for _ in range(3))
+        self._nx, self._ny, self._nt = (np.empty(cap) for _ in range(3))
+        self.w = np.empty(cap)
+        self.loglik = np.empty(cap)
+        self.positions = np.empty(_next_power_of_two(cap), dtype=np.int64)
+        table = _next_power_of_two(2 * cap + 1)
+        self.keys = np.empty(table, dtype=np.int64)
+        self.parent = np.empty(table, dtype=np.int64)
+        self.slot_of = np.empty(cap, dtype=np.int64)
+        self.cluster_w = np.empty(table)
+        self.cluster_sums = np.empty((table, 6))
+        self.summary = np.empty(13)
+        self.state = np.array([np.uint64(seed)], dtype=np.uint64)
+        self.w_slow = 0.0
+        self.w_fast = 0.0
+        self.updates = 0
+        self.n = cap
+        resample.uniform_free_poses(
+            self.free_cells, grid.width, res, cap, self.x, self.y, self.t, self.state
+        )
+        self.w[:cap] = 1.0 / cap
+
+    def _build_model_tables(self) -> None:
+        p = self.params
+        grid = self.grid
+        blocking = (grid.cells != 0).astype(np.uint8)
+        self.block = field.distance_field(blocking, 1.0, self.range_max / grid.resolution)
+        k = EVIDENCE_SAMPLES
+        self._ex, self._ey, self._et, self._eloglik = (np.empty(k) for _ in range(4))
+        if p.laser_model_type == "beam":
+            return
+        dist = field.distance_field(grid.occupied_mask, grid.resolution, p.laser_likelihood_max_dist)
+        mode = 0 if p.laser_model_type == "likelihood_field" else 1
+        self.dist = dist
+        self.score = sensor.score_table(dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, mode)
+        far = np.full((1, 1), p.laser_likelihood_max_dist, dtype=np.float32)
+        self.off_map_score = float(
+            sensor.score_table(far, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, mode)[0, 0]
+        )
+        if mode == 1:
+            self.scratch = np.empty(
+                (p.particle_budget(grid.free_area), p.max_beams + 1), dtype=np.float32
+            )
+            self.counts = np.empty(p.max_beams + 1, dtype=np.int64)
+
+    def update(self, odom_old: np.ndarray | None, odom_new: np.ndarray, laser: LaserFrame) -> FilterStep:
+        """Motion (unless first), sensor, reweight, resample (per interval), statistics."""
+        p = self.params
+        n = self.n
+        if odom_old is not None:
+            if p.robot_model_type == "differential":
+                motion.sample_differential(
+                    self.x, self.y, self.t, n, odom_old, odom_new,
+                    p.alpha1, p.alpha2, p.alpha3, p.alpha4, self.state,
+                )
+            else:
+                motion.sample_omnidirectional(
+                    self.x, self.y, self.t, n, odom_old, odom_new,
+                    p.alpha1, p.alpha2, p.alpha3, p.alpha4, p.alpha5, self.state,
+                )
+        map_evidence = self._beam_evidence(laser, n)
+        self._score(laser, n)
+        filter_evidence = sensor.reweight(self.w, self.loglik, n)
+        random_prob = self._recovery_probability(filter_evidence)
+        self.updates += 1
+        if self.updates % p.resample_interval == 0:
+            self._resample(random_prob)
+        n = self.n
+        clusters = stats.cloud_stats(
+            self.x, self.y, self.t, self.w, n, self.keys, self.parent, self.slot_of,
+            self.cluster_w, self.cluster_sums, self.summary,
+        )
+        not_free = field.count_not_free(self.x, self.y, n, self.free, 1.0 / self.resolution)
+        s = self.summary
+        cov = np.zeros((3, 3))
+        cov[0, 0], cov[1, 1], cov[2, 2] = s[6], s[7], s[8]
+        cov[0, 1] = cov[1, 0] = s[9]
+        return FilterStep(
+            log_evidence=float(map_evidence),
+            converged=bool(s[10] >= CONVERGED_WEIGHT and s[11] + s[12] <= CONVERGED_VARIANCE),
+            particles=int(n),
+            not_free=int(not_free),
+            pose=(float(s[0]), float(s[1]), float(s[2])),
+            covariance=cov,
+            clusters=int(clusters),
+        )
+
+    def _beam_evidence(self, laser: LaserFrame, n: int) -> float | None:
+        """log mean of tempered beam likelihoods over a subsample of the predicted cloud.
+
+        The likelihood-field models are not normalised over the measured range,
+        so a cluttered map explains any scan well; the beam model (as a product
+        over beams, raised to ``evidence_temperature`` because beams are not
+        independent) is, so the map evidence is scored with it whatever model
+        the filter tracks with.
+        """
+        k = min(EVIDENCE_SAMPLES, n)
+        index = resample.systematic_indices(self.w, n, k, self.state)
+        self._ex[:k] = self.x[index]
+        self._ey[:k] = self.y[index]
+        self._et[:k] = self.t[index]
+        self._beam(laser, self._ex, self._ey, self._et, k, self._eloglik, True)
+        values = self._eloglik[:k] * self.evidence_temperature
+        top = float(values.max())
+        return top + math.log(float(np.mean(np.exp(values - top))))
+
+    def _beam(self, laser, x, y, t, n, out, product=False) -> None:
+        p = self.params
+        lx, ly, lyaw = p.laser_pose
+        sensor.beam(
+            x, y, t, n, lx, ly, lyaw, laser.cos_b, laser.sin_b, laser.ranges,
+            self.block, self.resolution, laser.range_max, p.z_hit, p.z_short, p.z_max,
+            p.z_rand, p.sigma_hit, p.lambda_short, product, out,
+        )
+
+    def _score(self, laser: LaserFrame, n: int) -> None:
+        p = self.params
+        inv = 1.0 / self.resolution
+        if p.laser_model_type == "beam":
+            self._beam(laser, self.x, self.y, self.t, n, self.loglik)
+            return
+        bx = laser.valid_x * inv
+        by = laser.valid_y * inv
+        if p.laser_model_type == "likelihood_field":
+            sensor.likelihood_field(
+                self.x, self.y, self.t, n, bx, by, self.score, inv, self.off_map_score, self.loglik
+            )
+        else:
+            sensor.likelihood_field_prob(
+                self.x, self.y, self.t, n, bx, by, self.score, self.dist, inv,
+                self.off_map_score, p.do_beamskip, p.beam_skip_distance, p.beam_skip_threshold,
+                p.beam_skip_error_threshold, self.scratch, self.counts, self.loglik,
+            )
+
+    def _recovery_probability(self, log_evidence: float) -> float:
+        """AMCL's augmented-MCL random-particle rate from slow/fast averages of the evidence."""
+        p = self.params
+        if p.recovery_alpha_slow <= 0.0 or p.recovery_alpha_fast <= 0.0:
+            return 0.0
+        w_avg = math.exp(min(log_evidence, 700.0))
+        if self.w_slow == 0.0:
+            self.w_slow = w_avg
+        else:
+            self.w_slow += p.recovery_alpha_slow * (w_avg - self.w_slow)
+        if self.w_fast == 0.0:
+            self.w_fast = w_avg
+        else:
+            self.w_fast += p.recovery_alpha_fast * (w_avg - self.w_fast)
+        if self.w_slow <= 0.0:
+            return 0.0
+        return max(0.0, 1.0 - self.w_fast / self.w_slow)
+
+    def _resample(self, random_prob: float) -> None:
+        p = self.params
+        count = resample.kld_resample(
+            self.x, self.y, self.t, self.w, self.n, self._nx, self._ny, self._nt,
+            self.positions, self.keys, p.min_particles, self.capacity, p.pf_err, p.kld_z,
+            random_prob, self.free_cells, self.grid.width, self.resolution, self.state,
+        )
+        self.x, self._nx = self._nx, self.x
+        self.y, self._ny = self._ny, self.y
+        self.t, self._nt = self._nt, self.t
+        self.n = int(count)
+        self.w[:count] = 1.0 / count

@@ -1,0 +1,78 @@
+"""The belief over maps: a hidden Markov model with a static transition model.
+
+After each filter update, map i's particle cloud is an observation with
+likelihood L_i; the belief is multiplied by L_i and normalised, in log space.
+
+Likelihoods (``--likelihood``):
+  full        1 / (f * ||Sigma||)  the paper's equation 2
+  covariance  1 / ||Sigma||        its first ablation
+  invalid     1 / f                its second ablation
+  evidence    p(z_t | z_1:t-1, map), the filter's marginal scan likelihood
+with f = (particles not on free cells + 1) / (N + 1) and ||Sigma|| a norm of
+the x, y, yaw covariance (``--cov-norm``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# Keeps log(1/||Sigma||) finite when a cloud collapses onto one pose.
+_MIN_NORM = 1e-12
+
+
+def covariance_norm(cov: np.ndarray, kind: str) -> float:
+    """||Sigma|| of a 3x3 x, y, yaw covariance.
+
+    diag: sqrt(var_x^2 + var_y^2 + var_yaw^2) (the paper's authors' choice);
+    frobenius: sqrt of the sum of all squared entries; trace: var_x + var_y +
+    var_yaw; det: the determinant (the volume of the uncertainty ellipsoid).
+    """
+    if kind == "diag":
+        d = np.diag(cov)
+        return float(math.sqrt(float(np.dot(d, d))))
+    if kind == "frobenius":
+        return float(np.linalg.norm(cov))
+    if kind == "trace":
+        return float(np.trace(cov))
+    if kind == "det":
+        return float(np.linalg.det(cov))
+    raise ValueError(kind)
+
+
+def invalid_fraction(not_free: int, particles: int) -> float:
+    """f smoothed as (not_free + 1) / (N + 1), never zero."""
+    return (not_free + 1.0) / (particles + 1.0)
+
+
+def log_likelihood(kind: str, f: float, cov_norm: float, log_evidence: float) -> float:
+    """log L for one map and one update, for the chosen likelihood."""
+    if kind == "evidence":
+        return log_evidence
+    log_norm = math.log(max(cov_norm, _MIN_NORM))
+    if kind == "covariance":
+        return -log_norm
+    if kind == "invalid":
+        return -math.log(f)
+    if kind == "full":
+        return -math.log(f) - log_norm
+    raise ValueError(kind)
+
+
+class MapBelief:
+    """Log-space belief over maps, uniform prior."""
+
+    def __init__(self, n_maps: int) -> None:
+        self.log_belief = np.full(n_maps, -math.log(n_maps))
+
+    def update(self, log_likelihoods: np.ndarray) -> np.ndarray:
+        """Multiply by the likelihoods and normalise; return the probabilities."""
+        values = self.log_belief + np.asarray(log_likelihoods, dtype=np.float64)
+        top = np.max(values)
+        self.log_belief = values - (top + math.log(float(np.sum(np.exp(values - top)))))
+        return self.probabilities
+
+    @property
+    def probabilities(self) -> np.ndarray:
+        return np.exp(self.log_belief)

@@ -1,0 +1,231 @@
+"""Tunables in typed, frozen objects, with nav2_amcl's parameter names.
+
+``AmclParams`` accepts a nav2 params YAML (``amcl: ros__parameters:``) or a
+flat mapping, so a user can paste the configuration of their robot. Defaults
+are nav2's except where the shared Radish logs showed that nav2's value fails
+(see README, "Parameters"): those differences are listed in ``NAV2_DIFFERENCES``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field
+from statistics import NormalDist
+
+from maprecog.errors import ConfigError
+
+LASER_MODELS = ("likelihood_field", "beam", "likelihood_field_prob")
+MOTION_MODELS = ("differential", "omnidirectional")
+LIKELIHOODS = ("full", "covariance", "invalid", "evidence")
+COV_NORMS = ("diag", "frobenius", "trace", "det")
+# Hard cap on one map's particles (about 200 MB of buffers).
+PARTICLE_LIMIT = 2_000_000
+
+# nav2 names its motion models by plugin class; accept those spellings too.
+_MOTION_ALIASES = {
+    "nav2_amcl::DifferentialMotionModel": "differential",
+    "nav2_amcl::OmniMotionModel": "omnidirectional",
+    "diff": "differential",
+    "omni": "omnidirectional",
+}
+
+# Parameters of nav2's AMCL that only matter to a ROS node (frames, topics, tf).
+_ROS_ONLY = frozenset(
+    {
+        "base_frame_id", "global_frame_id", "odom_frame_id", "scan_topic", "map_topic",
+        "tf_broadcast", "transform_tolerance", "save_pose_rate", "set_initial_pose",
+        "initial_pose", "always_reset_initial_pose", "first_map_only", "use_sim_time",
+        "bond_disable_heartbeat_timeout", "map_subscribe_transient_local",
+        "introspection_mode", "gui_publish_rate", "use_map_topic", "first_map_only_",
+    }
+)
+
+
+@dataclass(frozen=True)
+class AmclParams:
+    """One AMCL filter's parameters, named as in nav2_amcl (units: m, rad, s)."""
+
+    # Motion model (nav2: robot_model_type).
+    robot_model_type: str = "differential"
+    alpha1: float = 0.2  # rotation noise from rotation
+    alpha2: float = 0.2  # rotation noise from translation
+    alpha3: float = 0.2  # translation noise from translation
+    alpha4: float = 0.2  # translation noise from rotation
+    alpha5: float = 0.2  # strafe noise from translation (omnidirectional only)
+    # Sensor model.
+    laser_model_type: str = "likelihood_field"
+    max_beams: int = 60
+    laser_min_range: float = -1.0  # <0: use the scan's range_min
+    laser_max_range: float = 100.0  # <0: use the scan's range_max
+    laser_likelihood_max_dist: float = 2.0
+    z_hit: float = 0.5
+    z_rand: float = 0.5
+    z_short: float = 0.05
+    z_max: float = 0.05
+    sigma_hit: float = 0.2
+    lambda_short: float = 0.1
+    do_beamskip: bool = False
+    beam_skip_distance: float = 0.5
+    beam_skip_threshold: float = 0.3
+    beam_skip_error_threshold: float = 0.9
+    # Particle filter.
+    min_particles: int = 500
+    max_particles: int = 2000
+    # maprecog's extension: the global start and the KLD bound of a map get at
+    # least this many particles per square metre of free space (0: nav2's fixed count).
+    particles_per_m2: float = 0.0
+    pf_err: float = 0.05
+    pf_z: float = 0.99
+    resample_interval: int = 1
+    recovery_alpha_slow: float = 0.0
+    recovery_alpha_fast: float = 0.0
+    # Update gating: the paper's 0.2 m and 30 degrees.
+    update_min_d: float = 0.2
+    update_min_a: float = math.pi / 6
+    # Laser mounting pose on the base (x, y, yaw); nav2 reads it from tf.
+    laser_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        model = _MOTION_ALIASES.get(self.robot_model_type, self.robot_model_type)
+        object.__setattr__(self, "robot_model_type", model)
+        _check(model in MOTION_MODELS, f"robot_model_type must be one of {MOTION_MODELS}, not {model!r}")
+        _check(
+            self.laser_model_type in LASER_MODELS,
+            f"laser_model_type must be one of {LASER_MODELS}, not {self.laser_model_type!r}",
+        )
+        for name in ("alpha1", "alpha2", "alpha3", "alpha4", "alpha5", "z_short", "z_max",
+                     "lambda_short", "beam_skip_distance", "recovery_alpha_slow",
+                     "recovery_alpha_fast", "update_min_d", "update_min_a", "z_hit", "z_rand"):
+            _check(_finite(getattr(self, name)) and getattr(self, name) >= 0,
+                   f"{name} must be a finite number >= 0, not {getattr(self, name)!r}")
+        _check(self.z_hit + self.z_rand > 0, "z_hit + z_rand must be > 0")
+        _check(_finite(self.sigma_hit) and self.sigma_hit > 0, "sigma_hit must be > 0")
+        _check(_finite(self.laser_likelihood_max_dist) and self.laser_likelihood_max_dist > 0,
+               "laser_likelihood_max_dist must be > 0")
+        _check(isinstance(self.max_beams, int) and self.max_beams >= 2, "max_beams must be an integer >= 2")
+        _check(isinstance(self.min_particles, int) and self.min_particles >= 1,
+               "min_particles must be an integer >= 1")
+        _check(isinstance(self.max_particles, int) and self.max_particles >= self.min_particles,
+               "max_particles must be an integer >= min_particles")
+        _check(_finite(self.particles_per_m2) and self.particles_per_m2 >= 0,
+               "particles_per_m2 must be a finite number >= 0")
+        _check(0 < self.pf_err < 1, "pf_err must be in (0, 1)")
+        _check(0.5 <= self.pf_z < 1, "pf_z must be a probability in [0.5, 1) (see README: pf_z)")
+        _check(isinstance(self.resample_interval, int) and self.resample_interval >= 1,
+               "resample_interval must be an integer >= 1")
+        _check(0 <= self.beam_skip_threshold <= 1 and 0 <= self.beam_skip_error_threshold <= 1,
+               "beam_skip_threshold and beam_skip_error_threshold must be in [0, 1]")
+        _check(len(self.laser_pose) == 3 and all(_finite(v) for v in self.laser_pose),
+               "laser_pose must be three finite numbers x,y,yaw")
+
+    @property
+    def kld_z(self) -> float:
+        """Upper standard-normal quantile for pf_z (nav2 passes pf_z itself as the quantile)."""
+        return NormalDist().inv_cdf(self.pf_z)
+
+    def particle_budget(self, free_area: float) -> int:
+        """Particles of a global start on a map with ``free_area`` m^2 of free space."""
+        scaled = math.ceil(self.particles_per_m2 * free_area)
+        return int(min(max(self.max_particles, scaled), PARTICLE_LIMIT))
+
+    def replace(self, **changes) -> AmclParams:
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class BeliefParams:
+    """How filter clouds become a belief over maps."""
+
+    likelihood: str = "evidence"
+    cov_norm: str = "diag"
+    threshold: float = 0.95
+    stop: bool = True  # stop updating the belief once it passes the threshold
+    # Exponent on the beam-model scan likelihood in the evidence (beams are correlated).
+    evidence_temperature: float = 0.1
+
+    def __post_init__(self) -> None:
+        _check(self.likelihood in LIKELIHOODS, f"likelihood must be one of {LIKELIHOODS}")
+        _check(self.cov_norm in COV_NORMS, f"cov_norm must be one of {COV_NORMS}")
+        _check(0.5 < self.threshold <= 1.0, "threshold must be in (0.5, 1]")
+        _check(0 < self.evidence_temperature <= 1.0, "evidence_temperature must be in (0, 1]")
+
+
+@dataclass(frozen=True)
+class RunParams:
+    """Everything a recognition run needs besides the maps and the scans."""
+
+    amcl: AmclParams = field(default_factory=AmclParams)
+    belief: BeliefParams = field(default_factory=BeliefParams)
+    seed: int = 0
+    threads: int = 0  # 0: one per core
+
+
+def _finite(value) -> bool:
+    try:
+        return math.isfinite(float(value))
+    except (TypeError, ValueError):
+        return False
+
+
+def _check(condition: bool, message: str) -> None:
+    if not condition:
+        raise ConfigError(message)
+
+
+_FIELDS = {f.name: f for f in dataclasses.fields(AmclParams)}
+
+
+def amcl_params_from_mapping(values: dict, source: str | None = None, base: AmclParams | None = None):
+    """Build AmclParams from a nav2 ``amcl: ros__parameters:`` mapping or a flat one."""
+    if "amcl" in values and isinstance(values["amcl"], dict):
+        values = values["amcl"]
+    if "ros__parameters" in values and isinstance(values["ros__parameters"], dict):
+        values = values["ros__parameters"]
+    changes = {}
+    for key, value in values.items():
+        if key in _ROS_ONLY:
+            continue
+        if key not in _FIELDS:
+            raise ConfigError(f"unknown AMCL parameter {key!r}", path=source)
+        default = _FIELDS[key].default
+        try:
+            if isinstance(default, bool):
+                if not isinstance(value, bool):
+                    raise TypeError
+            elif isinstance(default, int):
+                if isinstance(value, bool) or float(value) != int(value):
+                    raise TypeError
+                value = int(value)
+            elif isinstance(default, float):
+                value = float(value)
+            elif isinstance(default, tuple):
+                value = tuple(float(v) for v in value)
+            elif not isinstance(value, str):
+                raise TypeError
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"parameter {key!r} has the wrong type: {value!r}", path=source) from err
+        changes[key] = value
+    try:
+        return (base or AmclParams()).replace(**changes)
+    except ConfigError as err:
+        raise ConfigError(err.message, path=source) from err
+
+
+def read_params_file(path: str | os.PathLike[str], base: AmclParams | None = None) -> AmclParams:
+    """Read a nav2 params YAML (or a flat mapping of AMCL parameters)."""
+    import yaml
+
+    try:
+        with open(path, encoding="utf-8") as handle:
+            values = yaml.safe_load(handle)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        line = None if mark is None else mark.line + 1
+        raise ConfigError("not valid YAML", path=path, line=line) from err
+    except UnicodeDecodeError as err:
+        raise ConfigError("not a text file", path=path) from err
+    if not isinstance(values, dict):
+        raise ConfigError("params file must be a mapping of AMCL parameters", path=path)
+    return amcl_params_from_mapping(values, source=os.fspath(path), base=base)

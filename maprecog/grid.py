@@ -1,0 +1,75 @@
+"""The occupancy grid every part of maprecog works on.
+
+Cells follow ROS ``nav_msgs/OccupancyGrid`` values: 0 free, 100 occupied,
+-1 unknown, 1..99 intermediate (``scale`` mode). Like AMCL, only 0 counts as
+free and only 100 as occupied; everything else is unknown. Row 0 of ``cells``
+is the *bottom* of the map (smallest y), i.e. the image flipped vertically.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+FREE = 0
+OCCUPIED = 100
+UNKNOWN = -1
+
+
+@dataclass(frozen=True)
+class OccupancyGrid:
+    """A map: cells (int8, row 0 = bottom), resolution (m/cell), origin (x, y, yaw).
+
+    ``origin`` is the world pose of the lower-left corner of cell (0, 0), as in
+    map_server's YAML. ``name`` is the map's name (the YAML file's stem).
+    """
+
+    name: str
+    cells: np.ndarray
+    resolution: float
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    source: str | None = field(default=None, compare=False)
+
+    @property
+    def height(self) -> int:
+        return int(self.cells.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.cells.shape[1])
+
+    @property
+    def free_mask(self) -> np.ndarray:
+        """uint8 (height, width): 1 where AMCL would count the cell as free."""
+        return np.ascontiguousarray(self.cells == FREE, dtype=np.uint8)
+
+    @property
+    def occupied_mask(self) -> np.ndarray:
+        """uint8 (height, width): 1 where the cell is occupied (100)."""
+        return np.ascontiguousarray(self.cells == OCCUPIED, dtype=np.uint8)
+
+    @property
+    def free_area(self) -> float:
+        """Free area in square metres."""
+        return float(np.count_nonzero(self.cells == FREE)) * self.resolution**2
+
+    def world_to_map(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray | None = None):
+        """World poses -> poses in the map frame (origin at the lower-left corner, axes along the grid)."""
+        ox, oy, oyaw = self.origin
+        c, s = np.cos(oyaw), np.sin(oyaw)
+        dx, dy = np.asarray(x) - ox, np.asarray(y) - oy
+        mx, my = c * dx + s * dy, -s * dx + c * dy
+        if theta is None:
+            return mx, my
+        return mx, my, np.asarray(theta) - oyaw
+
+    def map_to_world(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray | None = None):
+        """Inverse of :meth:`world_to_map`."""
+        ox, oy, oyaw = self.origin
+        c, s = np.cos(oyaw), np.sin(oyaw)
+        x, y = np.asarray(x), np.asarray(y)
+        wx, wy = ox + c * x - s * y, oy + s * x + c * y
+        if theta is None:
+            return wx, wy
+        return wx, wy, np.asarray(theta) + oyaw

@@ -1,0 +1,395 @@
+"""Scan logs in maprecog CSV v1 (see shared/scan-log-format.md): a streaming reader and a writer.
+
+The reader yields each scan as soon as its line has been read, so it can follow
+a live pipe. Every broken rule raises :class:`ScanLogError` with the file name,
+line and column; a short last line without a newline (a row cut off at the end
+of the stream) raises :class:`TruncatedRowError`, so a live run can stop cleanly
+with the results it has.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Iterable, Iterator
+from typing import IO
+
+import numpy as np
+
+from maprecog.errors import ScanLogError
+from maprecog.io.atomic import atomic_write
+from maprecog.scans import Scan, ScanGeometry
+
+POSE_COLUMNS = ("stamp", "odom_x", "odom_y", "odom_theta")
+GEOMETRY_COLUMNS = ("angle_min", "angle_increment", "range_min", "range_max")
+REQUIRED_COLUMNS = POSE_COLUMNS + GEOMETRY_COLUMNS
+GT_COLUMNS = ("gt_x", "gt_y", "gt_theta")
+STDIN_NAME = "<stdin>"
+
+_RANGE_COLUMN = re.compile(r"r(\d+)")
+
+ScanSource = str | os.PathLike[str] | IO[str] | IO[bytes]
+
+
+class TruncatedRowError(ScanLogError):
+    """The last line of the input is a row cut short (no newline, too few fields)."""
+
+
+def read_csv_log(source: ScanSource) -> Iterator[Scan]:
+    """Yield the scans of a CSV v1 log from a path or an open (text or binary) handle.
+
+    A handle is read line by line and never closed here; a path is opened and
+    closed by the iterator. Errors are raised while iterating.
+    """
+    if isinstance(source, (str, os.PathLike)):
+        yield from _read_path(source)
+    else:
+        name = getattr(source, "name", None)
+        name = name if isinstance(name, str) else STDIN_NAME
+        yield from _parse(_handle_lines(source, name), name)
+
+
+def write_csv_log(
+    target: str | os.PathLike[str] | IO[str],
+    scans: Iterable[Scan],
+    comments: Iterable[str] = (),
+) -> int:
+    """Write ``scans`` as CSV v1 and return how many were written.
+
+    Floats are written with ``repr`` (shortest exact form, ``nan``/``inf`` in
+    ranges), so reading the file back gives the same numbers. A path is written
+    atomically (no partial file on error); a handle is written as is. The first
+    scan fixes the beam count and whether gt columns are written; every scan must
+    share its geometry and gt presence, as the reader requires.
+    """
+    if isinstance(target, (str, os.PathLike)):
+        with atomic_write(target, "w", encoding="utf-8", newline="\n") as handle:
+            return _write(handle, scans, comments, os.fspath(target))
+    name = getattr(target, "name", None)
+    return _write(target, scans, comments, name if isinstance(name, str) else "<output>")
+
+
+# --- reading -----------------------------------------------------------------------------------
+
+
+def _read_path(path: str | os.PathLike[str]) -> Iterator[Scan]:
+    name = os.fspath(path)
+    try:
+        handle = open(path, "rb")
+    except FileNotFoundError as err:
+        raise ScanLogError("scan log not found; check the path", path=name) from err
+    except IsADirectoryError as err:
+        raise ScanLogError("is a folder, not a scan log file", path=name) from err
+    except OSError as err:
+        raise ScanLogError(f"cannot open scan log ({err.strerror})", path=name) from err
+    with handle:
+        yield from _parse(_handle_lines(handle, name), name)
+
+
+def _handle_lines(handle: IO, name: str) -> Iterator[tuple[int, str]]:
+    """(line number, text) per line, decoding bytes as UTF-8 and refusing binary data."""
+    lines = iter(handle)
+    number = 0
+    while True:
+        try:
+            line = next(lines)
+        except StopIteration:
+            return
+        except UnicodeDecodeError as err:
+            raise ScanLogError(
+                "is not UTF-8 text (binary data?); a scan log must be a CSV text file",
+                path=name,
+                line=number + 1,
+            ) from err
+        except OSError as err:
+            raise ScanLogError(f"cannot read scan log ({err})", path=name, line=number + 1) from err
+        number += 1
+        if isinstance(line, bytes):
+            try:
+                line = line.decode("utf-8")
+            except UnicodeDecodeError as err:
+                raise ScanLogError(
+                    "is not UTF-8 text (binary data?); a scan log must be a CSV text file",
+                    path=name,
+                    line=number,
+                ) from err
+        if number == 1:
+            line = line.removeprefix("\ufeff")
+        if "\x00" in line:
+            raise ScanLogError(
+                "contains NUL bytes (binary data?); a scan log must be a CSV text file",
+                path=name,
+                line=number,
+            )
+        yield number, line
+
+
+class _Layout:
+    """Where each value sits in a row, found from the header by column name."""
+
+    def __init__(self, header: str, name: str, line: int) -> None:
+        names = [column.strip() for column in header.rstrip("\r\n").split(",")]
+        seen: set[str] = set()
+        for column in names:
+            if column in seen:
+                raise ScanLogError(
+                    f"header names column '{column}' twice; every column name must be unique",
+                    path=name,
+                    line=line,
+                )
+            seen.add(column)
+        missing = [column for column in REQUIRED_COLUMNS if column not in seen]
+        if missing:
+            raise ScanLogError(
+                f"header lacks required column(s) {', '.join(missing)}; a CSV v1 header needs "
+                f"{', '.join(REQUIRED_COLUMNS)} and r0..r<N-1>",
+                path=name,
+                line=line,
+            )
+        gt_present = [column for column in GT_COLUMNS if column in seen]
+        if gt_present and len(gt_present) != len(GT_COLUMNS):
+            raise ScanLogError(
+                f"header has {', '.join(gt_present)} but not all of {', '.join(GT_COLUMNS)}; "
+                "give all three ground-truth columns or none",
+                path=name,
+                line=line,
+            )
+
+        beams: dict[int, int] = {}
+        for index, column in enumerate(names):
+            match = _RANGE_COLUMN.fullmatch(column)
+            if match:
+                beam = int(match.group(1))
+                if beam in beams:
+                    raise ScanLogError(
+                        f"header names beam {beam} twice ('{names[beams[beam]]}' and "
+                        f"'{column}'); range columns must be r0..r<N-1>",
+                        path=name,
+                        line=line,
+                    )
+                beams[beam] = index
+        if not beams:
+            raise ScanLogError(
+                "header has no range columns; name them r0, r1, ... r<N-1>", path=name, line=line
+            )
+        gaps = sorted(set(range(len(beams))) - beams.keys())
+        if gaps:
+            raise ScanLogError(
+                f"range columns must run r0..r{len(beams) - 1} without gaps, but r{gaps[0]} "
+                "is missing",
+                path=name,
+                line=line,
+            )
+
+        self.n_fields = len(names)
+        self.scalar_columns = REQUIRED_COLUMNS + (GT_COLUMNS if gt_present else ())
+        self.scalar_index = [names.index(column) for column in self.scalar_columns]
+        self.has_gt = bool(gt_present)
+        self.range_index = [beams[beam] for beam in range(len(beams))]
+        first = self.range_index[0]
+        contiguous = self.range_index == list(range(first, first + len(beams)))
+        self.range_slice = slice(first, first + len(beams)) if contiguous else None
+
+
+def _parse(lines: Iterator[tuple[int, str]], name: str) -> Iterator[Scan]:
+    """Turn numbered lines into scans, checking every rule of the format."""
+    layout: _Layout | None = None
+    geometry: ScanGeometry | None = None
+    previous_stamp = -math.inf
+    count = 0
+    for number, line in lines:
+        if line.startswith("#") or not line.strip():
+            continue
+        if layout is None:
+            layout = _Layout(line, name, number)
+            continue
+        fields = line.rstrip("\r\n").split(",")
+        if len(fields) != layout.n_fields:
+            if len(fields) < layout.n_fields and not line.endswith("\n"):
+                raise TruncatedRowError(
+                    f"last row is cut off ({len(fields)} of {layout.n_fields} fields, no "
+                    "newline); the log ended in the middle of a row",
+                    path=name,
+                    line=number,
+                )
+            raise ScanLogError(
+                f"row has {len(fields)} fields but the header has {layout.n_fields}; every row "
+                "needs one field per header column",
+                path=name,
+                line=number,
+            )
+        values = _scalars(fields, layout, name, number)
+        stamp = values[0]
+        if stamp < previous_stamp:
+            raise ScanLogError(
+                f"stamp {stamp!r} is earlier than the previous row's {previous_stamp!r}; "
+                "rows must be in time order",
+                path=name,
+                line=number,
+                column="stamp",
+            )
+        previous_stamp = stamp
+        if geometry is None:
+            geometry = _first_geometry(values, len(layout.range_index), name, number)
+        elif (
+            values[4] != geometry.angle_min
+            or values[5] != geometry.angle_increment
+            or values[6] != geometry.range_min
+            or values[7] != geometry.range_max
+        ):
+            raise _geometry_change(values, geometry, name, number)
+        yield Scan(
+            stamp=stamp,
+            odom=(values[1], values[2], values[3]),
+            geometry=geometry,
+            ranges=_ranges(fields, layout, name, number),
+            gt=(values[8], values[9], values[10]) if layout.has_gt else None,
+            line=number,
+        )
+        count += 1
+    if count == 0:
+        what = "only a header" if layout is not None else "no header (empty or only comments)"
+        raise ScanLogError(f"contains no scans ({what}); a scan log needs rows of scans", path=name)
+
+
+def _scalars(fields: list[str], layout: _Layout, name: str, number: int) -> list[float]:
+    """The pose, geometry (and gt) values of a row; each must be a finite number."""
+    values = []
+    for column, index in zip(layout.scalar_columns, layout.scalar_index, strict=True):
+        text = fields[index]
+        try:
+            value = float(text)
+        except ValueError:
+            problem = "is empty" if not text.strip() else f"is not a number ({text.strip()!r})"
+            raise ScanLogError(
+                f"{problem}; it needs a finite number (only range columns may be empty)",
+                path=name,
+                line=number,
+                column=column,
+            ) from None
+        if not math.isfinite(value):
+            raise ScanLogError(
+                f"is {text.strip()}; it needs a finite number (nan and inf are allowed in range "
+                "columns only)",
+                path=name,
+                line=number,
+                column=column,
+            )
+        values.append(value)
+    return values
+
+
+def _ranges(fields: list[str], layout: _Layout, name: str, number: int) -> np.ndarray:
+    """The row's range readings (float64); nan, inf and empty fields are kept as "no return"."""
+    if layout.range_slice is not None:
+        texts = fields[layout.range_slice]
+    else:
+        texts = [fields[index] for index in layout.range_index]
+    try:
+        return np.array(texts, dtype=np.float64)
+    except ValueError:
+        pass
+    ranges = np.empty(len(texts), dtype=np.float64)
+    for beam, text in enumerate(texts):
+        if not text.strip():
+            ranges[beam] = math.nan
+            continue
+        try:
+            ranges[beam] = float(text)
+        except ValueError:
+            raise ScanLogError(
+                f"is not a number ({text.strip()!r}); a range is a number, nan, inf or empty",
+                path=name,
+                line=number,
+                column=f"r{beam}",
+            ) from None
+    return ranges
+
+
+def _first_geometry(values: list[float], n_beams: int, name: str, number: int) -> ScanGeometry:
+    range_min, range_max = values[6], values[7]
+    if not 0.0 <= range_min < range_max:
+        raise ScanLogError(
+            f"range_min {range_min!r} and range_max {range_max!r} must satisfy "
+            "0 <= range_min < range_max",
+            path=name,
+            line=number,
+        )
+    return ScanGeometry(
+        angle_min=values[4],
+        angle_increment=values[5],
+        range_min=range_min,
+        range_max=range_max,
+        n_beams=n_beams,
+    )
+
+
+def _geometry_change(
+    values: list[float], geometry: ScanGeometry, name: str, number: int
+) -> ScanLogError:
+    for offset, column in enumerate(GEOMETRY_COLUMNS, start=4):
+        before = getattr(geometry, column)
+        if values[offset] != before:
+            return ScanLogError(
+                f"scan geometry changed from {before!r} to {values[offset]!r}; one log must "
+                "keep one laser geometry, split it into separate logs",
+                path=name,
+                line=number,
+                column=column,
+            )
+    raise AssertionError("called without a geometry change")
+
+
+# --- writing -----------------------------------------------------------------------------------
+
+
+def _write(handle: IO[str], scans: Iterable[Scan], comments: Iterable[str], name: str) -> int:
+    for comment in comments:
+        for text in str(comment).splitlines() or [""]:
+            handle.write(f"# {text}".rstrip() + "\n")
+    first: Scan | None = None
+    count = 0
+    for count, scan in enumerate(scans, start=1):
+        if first is None:
+            first = scan
+            columns = list(REQUIRED_COLUMNS) + (list(GT_COLUMNS) if scan.gt is not None else [])
+            columns += [f"r{beam}" for beam in range(scan.geometry.n_beams)]
+            handle.write(",".join(columns) + "\n")
+            previous_stamp = scan.stamp
+        _check_writable(scan, first, previous_stamp, count, name)
+        previous_stamp = scan.stamp
+        geometry = scan.geometry
+        scalars = [scan.stamp, *scan.odom, geometry.angle_min, geometry.angle_increment]
+        scalars += [geometry.range_min, geometry.range_max]
+        if scan.gt is not None:
+            scalars += list(scan.gt)
+        ranges = np.asarray(scan.ranges, dtype=np.float64).tolist()
+        handle.write(",".join(map(repr, [float(value) for value in scalars] + ranges)) + "\n")
+    if first is None:
+        raise ScanLogError("no scans to write; a scan log needs at least one scan", path=name)
+    return count
+
+
+def _check_writable(scan: Scan, first: Scan, previous_stamp: float, count: int, name: str) -> None:
+    """Refuse scans the reader would reject, before they reach the file."""
+    where = f"scan {count} (stamp {scan.stamp!r})"
+    if scan.geometry != first.geometry:
+        raise ScanLogError(f"{where} has another geometry than the first scan", path=name)
+    if np.shape(scan.ranges) != (first.geometry.n_beams,):
+        raise ScanLogError(
+            f"{where} has {np.size(scan.ranges)} ranges, its geometry says "
+            f"{first.geometry.n_beams}",
+            path=name,
+        )
+    if (scan.gt is None) != (first.gt is None):
+        raise ScanLogError(f"{where}: either every scan has gt or none has", path=name)
+    if scan.stamp < previous_stamp:
+        raise ScanLogError(f"{where} is earlier than the scan before it", path=name)
+    geometry = scan.geometry
+    scalars = [scan.stamp, *scan.odom, *(scan.gt or ()), geometry.angle_min]
+    scalars += [geometry.angle_increment, geometry.range_min, geometry.range_max]
+    if not all(math.isfinite(value) for value in scalars):
+        raise ScanLogError(
+            f"{where} has a non-finite stamp, odom, geometry or gt value", path=name
+        )

@@ -1,0 +1,1 @@
+"""Pure @njit kernels: arrays in, arrays out; no I/O, no Python objects."""

@@ -1,0 +1,94 @@
+"""Exact Euclidean distance transform of a grid, and the per-cell free lookup.
+
+The distance field is what the likelihood-field and beam models read: for each
+cell, the distance (metres, cell centre to cell centre) to the nearest target
+cell. It is computed exactly with the separable algorithm of Felzenszwalb and
+Huttenlocher (2012): a lower envelope of parabolas along columns, then rows.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_INF = 1e20
+
+
+@njit(cache=True, nogil=True)
+def _envelope_1d(f, n, d, v, z):
+    """Squared distance transform of the sampled function f[0:n] into d[0:n]."""
+    k = 0
+    v[0] = 0
+    z[0] = -_INF
+    z[1] = _INF
+    for q in range(1, n):
+        s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
+        while s <= z[k]:
+            k -= 1
+            s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
+        k += 1
+        v[k] = q
+        z[k] = s
+        z[k + 1] = _INF
+    k = 0
+    for q in range(n):
+        while z[k + 1] < q:
+            k += 1
+        d[q] = (q - v[k]) * (q - v[k]) + f[v[k]]
+
+
+@njit(cache=True, nogil=True)
+def squared_edt(targets):
+    """Squared distance in cells from every cell to the nearest cell where targets != 0.
+
+    With no target cell at all, every entry is 1e20 (``_INF``).
+    """
+    h, w = targets.shape
+    out = np.empty((h, w), dtype=np.float64)
+    m = max(h, w)
+    f = np.empty(m, dtype=np.float64)
+    d = np.empty(m, dtype=np.float64)
+    v = np.empty(m, dtype=np.int64)
+    z = np.empty(m + 1, dtype=np.float64)
+    for c in range(w):
+        for r in range(h):
+            f[r] = 0.0 if targets[r, c] != 0 else _INF
+        _envelope_1d(f, h, d, v, z)
+        for r in range(h):
+            out[r, c] = d[r]
+    for r in range(h):
+        for c in range(w):
+            f[c] = out[r, c]
+        _envelope_1d(f, w, d, v, z)
+        for c in range(w):
+            out[r, c] = min(d[c], _INF)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def distance_field(targets, resolution, max_dist):
+    """float32 distance (m) to the nearest target cell, capped at ``max_dist``."""
+    sq = squared_edt(targets)
+    h, w = targets.shape
+    out = np.empty((h, w), dtype=np.float32)
+    for r in range(h):
+        for c in range(w):
+            out[r, c] = min(math.sqrt(sq[r, c]) * resolution, max_dist)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def count_not_free(px, py, n, free, inv_resolution):
+    """Number of particles 0..n-1 whose cell is not free (occupied, unknown or off the map)."""
+    h, w = free.shape
+    count = 0
+    for j in range(n):
+        fx = px[j] * inv_resolution
+        fy = py[j] * inv_resolution
+        if fx < 0.0 or fy < 0.0 or fx >= w or fy >= h:
+            count += 1
+        elif free[int(fy), int(fx)] == 0:
+            count += 1
+    return count

@@ -1,0 +1,76 @@
+"""Odometry motion models of nav2_amcl, sampled per particle in place.
+
+``old`` and ``new`` are the odometry poses (x, y, yaw) at the previous filter
+update and now. Noise follows nav2's DifferentialMotionModel and
+OmniMotionModel: standard deviations are square roots of alpha-weighted sums of
+squared motion, and a reversing robot's rotation noise is measured from pi.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from maprecog.kernels.rng import gaussian
+
+
+@njit(cache=True, nogil=True, inline="always")
+def angle_diff(a, b):
+    """Signed smallest difference a - b, in [-pi, pi]."""
+    d = math.atan2(math.sin(a - b), math.cos(a - b))
+    return d
+
+
+@njit(cache=True, nogil=True, inline="always")
+def wrap_angle(a):
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+@njit(cache=True, nogil=True)
+def sample_differential(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4, state):
+    """Move particles 0..n-1 by the odometry change old -> new (differential drive)."""
+    dx = new[0] - old[0]
+    dy = new[1] - old[1]
+    dyaw = angle_diff(new[2], old[2])
+    trans = math.sqrt(dx * dx + dy * dy)
+    rot1 = 0.0 if trans < 0.01 else angle_diff(math.atan2(dy, dx), old[2])
+    rot2 = angle_diff(dyaw, rot1)
+    rot1_noise = min(abs(angle_diff(rot1, 0.0)), abs(angle_diff(rot1, math.pi)))
+    rot2_noise = min(abs(angle_diff(rot2, 0.0)), abs(angle_diff(rot2, math.pi)))
+    sd_rot1 = math.sqrt(alpha1 * rot1_noise * rot1_noise + alpha2 * trans * trans)
+    sd_trans = math.sqrt(
+        alpha3 * trans * trans + alpha4 * rot1_noise * rot1_noise + alpha4 * rot2_noise * rot2_noise
+    )
+    sd_rot2 = math.sqrt(alpha1 * rot2_noise * rot2_noise + alpha2 * trans * trans)
+    for j in range(n):
+        rot1_hat = angle_diff(rot1, gaussian(state, sd_rot1))
+        trans_hat = trans - gaussian(state, sd_trans)
+        rot2_hat = angle_diff(rot2, gaussian(state, sd_rot2))
+        heading = pt[j] + rot1_hat
+        px[j] += trans_hat * math.cos(heading)
+        py[j] += trans_hat * math.sin(heading)
+        pt[j] = wrap_angle(heading + rot2_hat)
+
+
+@njit(cache=True, nogil=True)
+def sample_omnidirectional(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4, alpha5, state):
+    """Move particles 0..n-1 by the odometry change old -> new (holonomic base)."""
+    dx = new[0] - old[0]
+    dy = new[1] - old[1]
+    rot = angle_diff(new[2], old[2])
+    trans = math.sqrt(dx * dx + dy * dy)
+    sd_trans = math.sqrt(alpha3 * trans * trans + alpha1 * rot * rot)
+    sd_rot = math.sqrt(alpha4 * rot * rot + alpha2 * trans * trans)
+    sd_strafe = math.sqrt(alpha1 * rot * rot + alpha5 * trans * trans)
+    bearing = angle_diff(math.atan2(dy, dx), old[2])
+    for j in range(n):
+        heading = bearing + pt[j]
+        c = math.cos(heading)
+        s = math.sin(heading)
+        trans_hat = trans + gaussian(state, sd_trans)
+        rot_hat = rot + gaussian(state, sd_rot)
+        strafe_hat = gaussian(state, sd_strafe)
+        px[j] += trans_hat * c + strafe_hat * s
+        py[j] += trans_hat * s - strafe_hat * c
+        pt[j] = wrap_angle(pt[j] + rot_hat)

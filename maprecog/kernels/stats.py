@@ -1,0 +1,118 @@
+"""Pose estimate and covariance of a weighted particle set, as AMCL reports them.
+
+AMCL groups particles into clusters (connected histogram bins), takes the mean
+of the heaviest cluster as the pose estimate, and nav2 publishes the covariance
+of the whole set: x-y block from weighted second moments, yaw variance from
+circular statistics (-2 ln R, R the mean resultant length), no x/y-yaw terms.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from maprecog.kernels.resample import _EMPTY, YAW_BINS, bin_key, table_shift, table_slot, unpack_key
+
+# Half of the 26 neighbours of a bin: linking each bin to these links all pairs.
+_HALF_NEIGHBOURS = tuple(
+    (dx, dy, dt)
+    for dx in (-1, 0, 1)
+    for dy in (-1, 0, 1)
+    for dt in (-1, 0, 1)
+    if (dx, dy, dt) > (0, 0, 0)
+)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _find(parent, a):
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@njit(cache=True, nogil=True)
+def cloud_stats(px, py, pt, w, n, keys, parent, slot_of, cluster_w, cluster_sums, out):
+    """Fill ``out`` (13 floats) and return the number of clusters.
+
+    out[0:3]: mean (x, y, yaw) of the heaviest cluster; out[3:6]: mean of the
+    whole set; out[6:9]: var x, var y, var yaw; out[9]: cov xy; out[10]: weight
+    share of the heaviest cluster; out[11:13]: its var x and var y. Scratch:
+    ``keys`` as in kld_resample, ``parent``/``cluster_w`` buffers of the table's
+    size, ``slot_of`` (>= n), ``cluster_sums`` (table size, 6).
+    """
+    keys[:] = _EMPTY
+    shift = table_shift(keys.shape[0])
+    for j in range(n):
+        key = bin_key(px[j], py[j], pt[j])
+        slot = table_slot(keys, key, shift)
+        if keys[slot] == _EMPTY:
+            keys[slot] = key
+        slot_of[j] = slot
+    size = keys.shape[0]
+    for s in range(size):
+        parent[s] = s
+    for s in range(size):
+        if keys[s] == _EMPTY:
+            continue
+        bx, by, bt = unpack_key(keys[s])
+        for ddx, ddy, ddt in _HALF_NEIGHBOURS:
+            nt = (bt + ddt) % YAW_BINS
+            neighbour = ((bx + ddx) << 26) | ((by + ddy) << 6) | nt
+            other = table_slot(keys, neighbour, shift)
+            if keys[other] == neighbour:
+                ra = _find(parent, s)
+                rb = _find(parent, other)
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
+    for s in range(size):
+        cluster_w[s] = 0.0
+        for k in range(6):
+            cluster_sums[s, k] = 0.0
+    sw = sx = sy = sxx = syy = sxy = sc = ss = 0.0
+    for j in range(n):
+        wj = w[j]
+        root = _find(parent, slot_of[j])
+        c = math.cos(pt[j])
+        s_ = math.sin(pt[j])
+        cluster_w[root] += wj
+        cluster_sums[root, 0] += wj * px[j]
+        cluster_sums[root, 1] += wj * py[j]
+        cluster_sums[root, 2] += wj * c
+        cluster_sums[root, 3] += wj * s_
+        cluster_sums[root, 4] += wj * px[j] * px[j]
+        cluster_sums[root, 5] += wj * py[j] * py[j]
+        sw += wj
+        sx += wj * px[j]
+        sy += wj * py[j]
+        sxx += wj * px[j] * px[j]
+        syy += wj * py[j] * py[j]
+        sxy += wj * px[j] * py[j]
+        sc += wj * c
+        ss += wj * s_
+    best = -1
+    clusters = 0
+    for s in range(size):
+        if keys[s] != _EMPTY and _find(parent, s) == s:
+            clusters += 1
+            if best < 0 or cluster_w[s] > cluster_w[best]:
+                best = s
+    bw = cluster_w[best]
+    out[0] = cluster_sums[best, 0] / bw
+    out[1] = cluster_sums[best, 1] / bw
+    out[2] = math.atan2(cluster_sums[best, 3], cluster_sums[best, 2])
+    mx = sx / sw
+    my = sy / sw
+    out[3] = mx
+    out[4] = my
+    out[5] = math.atan2(ss, sc)
+    out[6] = max(sxx / sw - mx * mx, 0.0)
+    out[7] = max(syy / sw - my * my, 0.0)
+    resultant = math.sqrt(sc * sc + ss * ss) / sw
+    out[8] = -2.0 * math.log(max(min(resultant, 1.0), 1e-300))
+    out[9] = sxy / sw - mx * my
+    out[10] = bw / sw
+    out[11] = max(cluster_sums[best, 4] / bw - out[0] * out[0], 0.0)
+    out[12] = max(cluster_sums[best, 5] / bw - out[1] * out[1], 0.0)
+    return clusters

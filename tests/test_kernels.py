@@ -1,0 +1,190 @@
+"""Kernels against plain-numpy references and their defining properties."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+import naive
+from maprecog.kernels import field, motion, resample, sensor, stats
+
+
+def _state(seed: int = 1) -> np.ndarray:
+    return np.array([seed], dtype=np.uint64)
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.uint8, st.tuples(st.integers(1, 12), st.integers(1, 12)), elements=st.integers(0, 1)))
+def test_distance_field_matches_brute_force(targets):
+    got = field.distance_field(targets, 0.05, 0.4)
+    want = naive.distance_field(targets, 0.05, 0.4)
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+
+
+def test_likelihood_field_matches_reference():
+    rng = np.random.default_rng(3)
+    score = rng.random((30, 40)).astype(np.float32)
+    n = 200
+    px, py = rng.uniform(-0.2, 2.2, n), rng.uniform(-0.2, 1.7, n)
+    pt = rng.uniform(-np.pi, np.pi, n)
+    bx, by = rng.uniform(-1, 1, 25), rng.uniform(-1, 1, 25)
+    out = np.empty(n)
+    res = 0.05
+    sensor.likelihood_field(px, py, pt, n, bx / res, by / res, score, 1 / res, 1e-3, out)
+    want = naive.likelihood_field(px, py, pt, bx, by, score.astype(np.float64), res, 1e-3)
+    np.testing.assert_allclose(out, want, rtol=1e-5)
+
+
+def test_score_table_is_nav2_mixture_cubed():
+    dist = np.array([[0.0, 0.1, 2.0]], dtype=np.float32)
+    cube = sensor.score_table(dist, 0.5, 0.5, 0.2, 100.0, 0)
+    pz = 0.5 * np.exp(-dist.astype(float) ** 2 / 0.08) + 0.5 / 100.0
+    np.testing.assert_allclose(cube, pz**3, rtol=1e-5)
+    np.testing.assert_allclose(sensor.score_table(dist, 0.5, 0.5, 0.2, 100.0, 1), np.log(pz), rtol=1e-5)
+
+
+def test_beam_ray_march_finds_wall_at_known_range():
+    # 1 m x 1 m room at 0.05 m; wall (blocking) at column 15, i.e. x = 0.75 m.
+    cells = np.zeros((20, 20), dtype=np.uint8)
+    cells[:, 15:] = 1
+    block = field.distance_field(cells, 1.0, 1e6)
+    for x0 in (0.1, 0.33, 0.5):
+        r = sensor.march_ray(block, x0 / 0.05, 10.5, 1.0, 0.0, 1000.0) * 0.05
+        assert abs(r - (0.75 - x0)) <= 0.026  # within half a cell of the true range
+    # Leaving the map without hitting anything gives the maximum range.
+    assert sensor.march_ray(block, 2.0, 10.5, -1.0, 0.0, 80.0) == 80.0
+
+
+def test_reweight_returns_log_evidence_and_normalises():
+    rng = np.random.default_rng(0)
+    w = rng.random(50)
+    w /= w.sum()
+    loglik = rng.normal(-700, 5, 50)  # would underflow in linear space
+    want = np.log(np.sum(w * np.exp(loglik - loglik.max()))) + loglik.max()
+    got = sensor.reweight(w, loglik, 50)
+    assert got == pytest.approx(want, rel=1e-12)
+    assert w.sum() == pytest.approx(1.0)
+
+
+def test_kld_bound_matches_fox_formula_and_clamps():
+    for k in (2, 10, 100, 1000):
+        want = math.ceil(naive.kld_bound(k, 0.05, 2.326))
+        assert resample.kld_limit(k, 0.05, 2.326, 1, 10**9) == want
+    assert resample.kld_limit(1, 0.05, 2.326, 500, 5000) == 500
+    assert resample.kld_limit(10**6, 0.05, 2.326, 500, 5000) == 5000
+
+
+def _resample(w, min_n, max_n, seed=1):
+    n = w.size
+    px, py, pt = np.arange(n, dtype=float), np.zeros(n), np.zeros(n)
+    ox, oy, ot = np.empty(max_n), np.empty(max_n), np.empty(max_n)
+    positions = np.empty(1 << math.ceil(math.log2(max(max_n, 2))), dtype=np.int64)
+    keys = np.empty(1 << math.ceil(math.log2(2 * max_n + 1)), dtype=np.int64)
+    free = np.arange(4, dtype=np.int64)
+    count = resample.kld_resample(
+        px, py, pt, w, n, ox, oy, ot, positions, keys, min_n, max_n, 0.05, 2.326, 0.0,
+        free, 2, 0.05, _state(seed),
+    )
+    return ox[:count].astype(int)
+
+
+@settings(max_examples=50, deadline=None)
+@given(arrays(np.float64, st.integers(1, 60), elements=st.floats(0.0, 1.0)), st.integers(0, 2**32))
+def test_systematic_resampling_is_low_variance(w, seed):
+    if w.sum() <= 0:
+        w = np.ones_like(w)
+    n_out = 128  # min = max: KLD cannot stop early, so this is plain systematic resampling
+    drawn = _resample(w, n_out, n_out, seed)
+    assert drawn.size == n_out
+    counts = np.bincount(drawn, minlength=w.size)
+    expected = n_out * w / w.sum()
+    assert np.all(np.abs(counts - expected) < 1.0 + 1e-9)  # each count within one of n*w
+
+
+def test_kld_stops_early_on_a_concentrated_cloud():
+    w = np.zeros(1000)
+    w[7] = 1.0
+    drawn = _resample(w, 50, 1000)
+    assert set(drawn) == {7}
+    assert drawn.size == 51  # one bin: the bound is min_particles, drawing stops above it
+
+
+def test_prefix_of_draws_is_spread_over_the_weights():
+    w = np.ones(1024)
+    drawn = _resample(w, 64, 1024)
+    # With uniform weights, the first 64 draws land in 64 distinct strata of 16.
+    assert len(set(drawn[:64] // 16)) == 64
+
+
+def test_motion_without_noise_applies_the_odometry_increment_in_each_particle_frame():
+    px, py, pt = np.array([0.0, 1.0]), np.array([0.0, 2.0]), np.array([0.0, np.pi / 2])
+    old = np.array([5.0, 5.0, 0.0])
+    new = np.array([5.3, 5.4, 0.5])  # forward 0.5 m at atan2(0.4, 0.3), then turn
+    motion.sample_differential(px, py, pt, 2, old, new, 0.0, 0.0, 0.0, 0.0, _state())
+    heading = math.atan2(0.4, 0.3)
+    assert px[0] == pytest.approx(0.5 * math.cos(heading))
+    assert py[0] == pytest.approx(0.5 * math.sin(heading))
+    assert pt[0] == pytest.approx(0.5)
+    assert px[1] == pytest.approx(1.0 - 0.5 * math.sin(heading))
+    assert py[1] == pytest.approx(2.0 + 0.5 * math.cos(heading))
+    motion.sample_omnidirectional(px, py, pt, 2, new, new, 0.0, 0.0, 0.0, 0.0, 0.0, _state())
+    assert px[1] == pytest.approx(1.0 - 0.5 * math.sin(heading))
+
+
+def test_motion_noise_has_nav2_standard_deviation():
+    n = 40000
+    px, py, pt = np.zeros(n), np.zeros(n), np.zeros(n)
+    old, new = np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    motion.sample_differential(px, py, pt, n, old, new, 0.0, 0.0, 0.04, 0.0, _state(5))
+    # Straight 1 m, only alpha3: translation sd = sqrt(alpha3) * 1 m, no lateral spread.
+    assert np.std(px) == pytest.approx(0.2, rel=0.03)
+    assert np.mean(px) == pytest.approx(1.0, abs=0.005)
+    assert np.max(np.abs(py)) < 1e-12
+
+
+def test_cloud_stats_match_reference_and_pick_heaviest_cluster():
+    rng = np.random.default_rng(2)
+    a = rng.normal([2.0, 2.0], 0.1, (300, 2))
+    b = rng.normal([8.0, 3.0], 0.1, (100, 2))
+    xy = np.vstack([a, b])
+    pt = np.concatenate([rng.normal(0.3, 0.05, 300), rng.normal(-2.0, 0.05, 100)])
+    w = rng.random(400)
+    table = 2048
+    out = np.empty(13)
+    clusters = stats.cloud_stats(
+        xy[:, 0].copy(), xy[:, 1].copy(), pt, w, 400, np.empty(table, np.int64),
+        np.empty(table, np.int64), np.empty(400, np.int64), np.empty(table), np.empty((table, 6)), out,
+    )
+    assert clusters == 2
+    heavy = slice(0, 300)
+    assert out[0] == pytest.approx(np.average(a[:, 0], weights=w[heavy]))
+    assert out[2] == pytest.approx(np.arctan2(np.dot(w[heavy], np.sin(pt[heavy])), np.dot(w[heavy], np.cos(pt[heavy]))))
+    mx, my, mt, cxx, cyy, cxy, cyaw = naive.cloud_moments(xy[:, 0], xy[:, 1], pt, w)
+    np.testing.assert_allclose(out[3:10], [mx, my, mt, cxx, cyy, cyaw, cxy], rtol=1e-9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32), st.floats(-2.0, 4.0), st.floats(-2.0, 4.0))
+def test_count_not_free_matches_lookup(seed, dx, dy):
+    rng = np.random.default_rng(seed)
+    free = (rng.random((20, 30)) < 0.6).astype(np.uint8)
+    px, py = rng.uniform(-0.5, 2.0, 100) + dx, rng.uniform(-0.5, 1.5, 100) + dy
+    col, row = np.floor(px / 0.05).astype(int), np.floor(py / 0.05).astype(int)
+    inside = (col >= 0) & (row >= 0) & (col < 30) & (row < 20)
+    want = int(np.sum(~inside) + np.sum(free[row[inside], col[inside]] == 0))
+    assert field.count_not_free(px, py, 100, free, 20.0) == want
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3), st.floats(-10, 10), st.floats(0, 1), st.integers(0, 2**32))
+def test_motion_keeps_poses_finite_and_yaw_wrapped(dx, dy, dyaw, alpha, seed):
+    n = 64
+    px, py, pt = np.zeros(n), np.zeros(n), np.zeros(n)
+    motion.sample_differential(px, py, pt, n, np.zeros(3), np.array([dx, dy, dyaw]), alpha, alpha, alpha, alpha, _state(seed))
+    assert np.all(np.isfinite(px)) and np.all(np.isfinite(py))
+    assert np.all(np.abs(pt) <= np.pi + 1e-12)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import click
-
 from maprecog_cli.run import run
 from maprecog_cli.simulate import simulate
 

@@ -20,54 +20,135 @@ def _compose(*decorators):
 
 
 scan_options = _compose(
-    click.option("--scans", required=True, metavar="PATH",
-                 help="Scan log (CSV v1; '-' reads stdin as it arrives)."),
-    click.option("--format", "scan_format", default=None, metavar="NAME",
-                 help="Force the scan-log format instead of guessing it from the file name."),
+    click.option(
+        "--scans",
+        required=True,
+        metavar="PATH",
+        help="Scan log (CSV v1; '-' reads stdin as it arrives).",
+    ),
+    click.option(
+        "--format",
+        "scan_format",
+        default=None,
+        metavar="NAME",
+        help="Force the scan-log format instead of guessing it from the file name.",
+    ),
 )
 
 amcl_options = _compose(
-    click.option("--params", "params_file", type=click.Path(dir_okay=False), default=None,
-                 help="nav2 params YAML (amcl: ros__parameters:) or a flat mapping of AMCL parameters."),
-    click.option("--laser-model-type", type=click.Choice(LASER_MODELS), default=None,
-                 help="Laser model (nav2 laser_model_type)."),
-    click.option("--robot-model-type", type=click.Choice(MOTION_MODELS), default=None,
-                 help="Odometry motion model (nav2 robot_model_type)."),
-    click.option("--max-particles", type=click.IntRange(1), default=None,
-                 help="Particles of the global (uniform) start, and the KLD upper bound."),
-    click.option("--min-particles", type=click.IntRange(1), default=None,
-                 help="KLD lower bound on the particle count."),
-    click.option("--max-beams", type=click.IntRange(2), default=None,
-                 help="Beams used per scan (nav2 max_beams)."),
-    click.option("--laser-pose", default=None, metavar="X,Y,YAW",
-                 help="Laser mounting pose on the base (m, m, rad)."),
-    click.option("--set", "overrides", multiple=True, metavar="NAME=VALUE",
-                 help="Any AMCL parameter by its nav2 name, e.g. --set alpha1=0.05; repeatable."),
-    click.option("--seed", type=int, default=0, show_default=True,
-                 help="Seed of all random draws: the same seed gives the same JSON."),
-    click.option("--threads", type=click.IntRange(0), default=0,
-                 help="Threads that advance the maps' filters (0: one per core)."),
+    click.option(
+        "--params",
+        "params_file",
+        type=click.Path(dir_okay=False),
+        default=None,
+        help="nav2 params YAML (amcl: ros__parameters:) or a flat mapping of AMCL parameters.",
+    ),
+    click.option(
+        "--laser-model-type",
+        type=click.Choice(LASER_MODELS),
+        default=None,
+        help="Laser model (nav2 laser_model_type).",
+    ),
+    click.option(
+        "--robot-model-type",
+        type=click.Choice(MOTION_MODELS),
+        default=None,
+        help="Odometry motion model (nav2 robot_model_type).",
+    ),
+    click.option(
+        "--max-particles",
+        type=click.IntRange(1),
+        default=None,
+        help="Particles of the global (uniform) start, and the KLD upper bound.",
+    ),
+    click.option(
+        "--min-particles",
+        type=click.IntRange(1),
+        default=None,
+        help="KLD lower bound on the particle count.",
+    ),
+    click.option(
+        "--max-beams",
+        type=click.IntRange(2),
+        default=None,
+        help="Beams used per scan (nav2 max_beams).",
+    ),
+    click.option(
+        "--laser-pose",
+        default=None,
+        metavar="X,Y,YAW",
+        help="Laser mounting pose on the base (m, m, rad).",
+    ),
+    click.option(
+        "--set",
+        "overrides",
+        multiple=True,
+        metavar="NAME=VALUE",
+        help="Any AMCL parameter by its nav2 name, e.g. --set alpha1=0.05; repeatable.",
+    ),
+    click.option(
+        "--seed",
+        type=int,
+        default=0,
+        show_default=True,
+        help="Seed of all random draws: the same seed gives the same JSON.",
+    ),
+    click.option(
+        "--threads",
+        type=click.IntRange(0),
+        default=0,
+        help="Threads that advance the maps' filters (0: one per core).",
+    ),
 )
 
 belief_options = _compose(
-    click.option("--likelihood", type=click.Choice(LIKELIHOODS), default="evidence",
-                 show_default=True, help="Observation likelihood of a map's particle cloud."),
-    click.option("--cov-norm", type=click.Choice(COV_NORMS), default="diag", show_default=True,
-                 help="Norm of the pose covariance in the covariance likelihoods."),
-    click.option("--threshold", type=click.FloatRange(0.5, 1.0, min_open=True), default=0.95,
-                 show_default=True, help="Belief at which the run decides."),
-    click.option("--no-stop", is_flag=True,
-                 help="Keep updating the belief to the end of the log after deciding."),
+    click.option(
+        "--likelihood",
+        type=click.Choice(LIKELIHOODS),
+        default="evidence",
+        show_default=True,
+        help="Observation likelihood of a map's particle cloud.",
+    ),
+    click.option(
+        "--cov-norm",
+        type=click.Choice(COV_NORMS),
+        default="diag",
+        show_default=True,
+        help="Norm of the pose covariance in the covariance likelihoods.",
+    ),
+    click.option(
+        "--threshold",
+        type=click.FloatRange(0.5, 1.0, min_open=True),
+        default=0.95,
+        show_default=True,
+        help="Belief at which the run decides.",
+    ),
+    click.option(
+        "--no-stop",
+        is_flag=True,
+        help="Keep updating the belief to the end of the log after deciding.",
+    ),
 )
 
 output_options = _compose(
     click.option("--json", "as_json", is_flag=True, help="Print one JSON document (see README)."),
-    click.option("--jsonl", is_flag=True,
-                 help="Print one JSON line per filter update as it happens, then the result."),
-    click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
-                 help="Write the result to this file (atomically) instead of stdout."),
-    click.option("--progress/--no-progress", default=None,
-                 help="Progress bar on stderr (default: when stderr is a terminal)."),
+    click.option(
+        "--jsonl",
+        is_flag=True,
+        help="Print one JSON line per filter update as it happens, then the result.",
+    ),
+    click.option(
+        "-o",
+        "--output",
+        type=click.Path(dir_okay=False),
+        default=None,
+        help="Write the result to this file (atomically) instead of stdout.",
+    ),
+    click.option(
+        "--progress/--no-progress",
+        default=None,
+        help="Progress bar on stderr (default: when stderr is a terminal).",
+    ),
 )
 
 
@@ -81,8 +162,20 @@ def _parse_value(text: str):
 
 
 def build_run_params(
-    params_file, laser_model_type, robot_model_type, max_particles, min_particles, max_beams,
-    laser_pose, overrides, seed, threads, likelihood, cov_norm, threshold, no_stop,
+    params_file,
+    laser_model_type,
+    robot_model_type,
+    max_particles,
+    min_particles,
+    max_beams,
+    laser_pose,
+    overrides,
+    seed,
+    threads,
+    likelihood,
+    cov_norm,
+    threshold,
+    no_stop,
 ):
     """RunParams from the defaults, then the params file, then the command line."""
     from maprecog.config import (
@@ -116,8 +209,9 @@ def build_run_params(
             raise ConfigError(f"--laser-pose takes X,Y,YAW, not {laser_pose!r}") from err
     if changes:
         amcl = amcl_params_from_mapping(changes, source=None, base=amcl)
-    belief = BeliefParams(likelihood=likelihood, cov_norm=cov_norm, threshold=threshold,
-                          stop=not no_stop)
+    belief = BeliefParams(
+        likelihood=likelihood, cov_norm=cov_norm, threshold=threshold, stop=not no_stop
+    )
     return RunParams(amcl=amcl, belief=belief, seed=seed, threads=threads)
 
 

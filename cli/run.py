@@ -5,7 +5,6 @@ from __future__ import annotations
 import sys
 
 import click
-
 from maprecog_cli.common import DataError, reports_errors
 from maprecog_cli.options import (
     amcl_options,
@@ -19,7 +18,11 @@ from maprecog_cli.options import (
 
 @click.command()
 @click.option(
-    "--maps", "map_paths", multiple=True, required=True, metavar="PATH",
+    "--maps",
+    "map_paths",
+    multiple=True,
+    required=True,
+    metavar="PATH",
     help="Folder of map_server YAML maps (every *.yaml is a candidate) or a YAML file; repeatable.",
 )
 @scan_options
@@ -57,9 +60,7 @@ def run(map_paths, scans, scan_format, as_json, jsonl, output, progress, **optio
         dump_json({"type": "step", **step_to_dict(record)}, sys.stdout, indent=None)
 
     with progress_bar(progress and not jsonl, scans) as bar:
-        result = recognise(
-            grids, bar.wrap(stream), params, on_step=emit_step if jsonl else None
-        )
+        result = recognise(grids, bar.wrap(stream), params, on_step=emit_step if jsonl else None)
     if jsonl:
         dump_json({"type": "result", **result_to_dict(result)}, sys.stdout, indent=None)
         return

@@ -19,12 +19,11 @@ from maprecog.grid import OccupancyGrid
 from maprecog.kernels import field, motion, resample, sensor, stats
 from maprecog.scans import ScanGeometry
 
-
-# A filter has converged when its heaviest cluster holds this share of the weight
-# and that cluster's var_x + var_y is below this (m^2): only then may its map be
-# decided on (a uniform start's belief would otherwise decide on map structure).
-CONVERGED_WEIGHT = 0.9
-CONVERGED_VARIANCE = 0.25
+# A filter has left global localisation once KLD has cut its cloud below this
+# share of the starting budget (its particles occupy few histogram bins: one
+# pose or a few symmetric ones). Only then may its map be decided on: the
+# evidence of a diffuse cloud is too noisy to decide on.
+SETTLED_SHARE = 0.5
 # Particles on which the map evidence is scored with the beam model.
 EVIDENCE_SAMPLES = 256
 
@@ -89,7 +88,7 @@ class FilterStep:
     """What one filter update reports to the recogniser."""
 
     log_evidence: float  # log p(z_t | z_1:t-1, map), tempered beam model (see _beam_evidence)
-    converged: bool  # one cluster holds the weight and the cloud is tight
+    converged: bool  # the cloud has concentrated (see SETTLED_SHARE)
     particles: int
     not_free: int  # particles on cells that are not free
     pose: tuple[float, float, float]  # heaviest cluster mean, map frame
@@ -152,7 +151,9 @@ class MapFilter:
         self._ex, self._ey, self._et, self._eloglik = (np.empty(k) for _ in range(4))
         if p.laser_model_type == "beam":
             return
-        dist = field.distance_field(grid.occupied_mask, grid.resolution, p.laser_likelihood_max_dist)
+        dist = field.distance_field(
+            grid.occupied_mask, grid.resolution, p.laser_likelihood_max_dist
+        )
         mode = 0 if p.laser_model_type == "likelihood_field" else 1
         self.dist = dist
         self.score = sensor.score_table(dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, mode)
@@ -166,20 +167,41 @@ class MapFilter:
             )
             self.counts = np.empty(p.max_beams + 1, dtype=np.int64)
 
-    def update(self, odom_old: np.ndarray | None, odom_new: np.ndarray, laser: LaserFrame) -> FilterStep:
+    def update(
+        self, odom_old: np.ndarray | None, odom_new: np.ndarray, laser: LaserFrame
+    ) -> FilterStep:
         """Motion (unless first), sensor, reweight, resample (per interval), statistics."""
         p = self.params
         n = self.n
         if odom_old is not None:
             if p.robot_model_type == "differential":
                 motion.sample_differential(
-                    self.x, self.y, self.t, n, odom_old, odom_new,
-                    p.alpha1, p.alpha2, p.alpha3, p.alpha4, self.state,
+                    self.x,
+                    self.y,
+                    self.t,
+                    n,
+                    odom_old,
+                    odom_new,
+                    p.alpha1,
+                    p.alpha2,
+                    p.alpha3,
+                    p.alpha4,
+                    self.state,
                 )
             else:
                 motion.sample_omnidirectional(
-                    self.x, self.y, self.t, n, odom_old, odom_new,
-                    p.alpha1, p.alpha2, p.alpha3, p.alpha4, p.alpha5, self.state,
+                    self.x,
+                    self.y,
+                    self.t,
+                    n,
+                    odom_old,
+                    odom_new,
+                    p.alpha1,
+                    p.alpha2,
+                    p.alpha3,
+                    p.alpha4,
+                    p.alpha5,
+                    self.state,
                 )
         map_evidence = self._beam_evidence(laser, n)
         self._score(laser, n)
@@ -190,8 +212,17 @@ class MapFilter:
             self._resample(random_prob)
         n = self.n
         clusters = stats.cloud_stats(
-            self.x, self.y, self.t, self.w, n, self.keys, self.parent, self.slot_of,
-            self.cluster_w, self.cluster_sums, self.summary,
+            self.x,
+            self.y,
+            self.t,
+            self.w,
+            n,
+            self.keys,
+            self.parent,
+            self.slot_of,
+            self.cluster_w,
+            self.cluster_sums,
+            self.summary,
         )
         not_free = field.count_not_free(self.x, self.y, n, self.free, 1.0 / self.resolution)
         s = self.summary
@@ -200,7 +231,7 @@ class MapFilter:
         cov[0, 1] = cov[1, 0] = s[9]
         return FilterStep(
             log_evidence=float(map_evidence),
-            converged=bool(s[10] >= CONVERGED_WEIGHT and s[11] + s[12] <= CONVERGED_VARIANCE),
+            converged=bool(n < SETTLED_SHARE * self.capacity),
             particles=int(n),
             not_free=int(not_free),
             pose=(float(s[0]), float(s[1]), float(s[2])),
@@ -231,9 +262,27 @@ class MapFilter:
         p = self.params
         lx, ly, lyaw = p.laser_pose
         sensor.beam(
-            x, y, t, n, lx, ly, lyaw, laser.cos_b, laser.sin_b, laser.ranges,
-            self.block, self.resolution, laser.range_max, p.z_hit, p.z_short, p.z_max,
-            p.z_rand, p.sigma_hit, p.lambda_short, product, out,
+            x,
+            y,
+            t,
+            n,
+            lx,
+            ly,
+            lyaw,
+            laser.cos_b,
+            laser.sin_b,
+            laser.ranges,
+            self.block,
+            self.resolution,
+            laser.range_max,
+            p.z_hit,
+            p.z_short,
+            p.z_max,
+            p.z_rand,
+            p.sigma_hit,
+            p.lambda_short,
+            product,
+            out,
         )
 
     def _score(self, laser: LaserFrame, n: int) -> None:
@@ -250,9 +299,23 @@ class MapFilter:
             )
         else:
             sensor.likelihood_field_prob(
-                self.x, self.y, self.t, n, bx, by, self.score, self.dist, inv,
-                self.off_map_score, p.do_beamskip, p.beam_skip_distance, p.beam_skip_threshold,
-                p.beam_skip_error_threshold, self.scratch, self.counts, self.loglik,
+                self.x,
+                self.y,
+                self.t,
+                n,
+                bx,
+                by,
+                self.score,
+                self.dist,
+                inv,
+                self.off_map_score,
+                p.do_beamskip,
+                p.beam_skip_distance,
+                p.beam_skip_threshold,
+                p.beam_skip_error_threshold,
+                self.scratch,
+                self.counts,
+                self.loglik,
             )
 
     def _recovery_probability(self, log_evidence: float) -> float:
@@ -276,9 +339,25 @@ class MapFilter:
     def _resample(self, random_prob: float) -> None:
         p = self.params
         count = resample.kld_resample(
-            self.x, self.y, self.t, self.w, self.n, self._nx, self._ny, self._nt,
-            self.positions, self.keys, p.min_particles, self.capacity, p.pf_err, p.kld_z,
-            random_prob, self.free_cells, self.grid.width, self.resolution, self.state,
+            self.x,
+            self.y,
+            self.t,
+            self.w,
+            self.n,
+            self._nx,
+            self._ny,
+            self._nt,
+            self.positions,
+            self.keys,
+            p.min_particles,
+            self.capacity,
+            p.pf_err,
+            p.kld_z,
+            random_prob,
+            self.free_cells,
+            self.grid.width,
+            self.resolution,
+            self.state,
         )
         self.x, self._nx = self._nx, self.x
         self.y, self._ny = self._ny, self.y

@@ -31,14 +31,40 @@ _MOTION_ALIASES = {
     "omni": "omnidirectional",
 }
 
+# Where maprecog's defaults differ from nav2's, and why (measured on the shared
+# Radish windows; see README, "Parameters").
+NAV2_DIFFERENCES = {
+    "alpha1": 0.2,
+    "alpha2": 0.2,
+    "alpha3": 0.2,
+    "alpha4": 0.2,
+    "z_hit": 0.5,
+    "z_rand": 0.5,
+    "particles_per_m2": 0.0,
+}
+
 # Parameters of nav2's AMCL that only matter to a ROS node (frames, topics, tf).
 _ROS_ONLY = frozenset(
     {
-        "base_frame_id", "global_frame_id", "odom_frame_id", "scan_topic", "map_topic",
-        "tf_broadcast", "transform_tolerance", "save_pose_rate", "set_initial_pose",
-        "initial_pose", "always_reset_initial_pose", "first_map_only", "use_sim_time",
-        "bond_disable_heartbeat_timeout", "map_subscribe_transient_local",
-        "introspection_mode", "gui_publish_rate", "use_map_topic", "first_map_only_",
+        "base_frame_id",
+        "global_frame_id",
+        "odom_frame_id",
+        "scan_topic",
+        "map_topic",
+        "tf_broadcast",
+        "transform_tolerance",
+        "save_pose_rate",
+        "set_initial_pose",
+        "initial_pose",
+        "always_reset_initial_pose",
+        "first_map_only",
+        "use_sim_time",
+        "bond_disable_heartbeat_timeout",
+        "map_subscribe_transient_local",
+        "introspection_mode",
+        "gui_publish_rate",
+        "use_map_topic",
+        "first_map_only_",
     }
 )
 
@@ -49,10 +75,10 @@ class AmclParams:
 
     # Motion model (nav2: robot_model_type).
     robot_model_type: str = "differential"
-    alpha1: float = 0.2  # rotation noise from rotation
-    alpha2: float = 0.2  # rotation noise from translation
-    alpha3: float = 0.2  # translation noise from translation
-    alpha4: float = 0.2  # translation noise from rotation
+    alpha1: float = 0.02  # rotation noise from rotation
+    alpha2: float = 0.02  # rotation noise from translation
+    alpha3: float = 0.02  # translation noise from translation
+    alpha4: float = 0.02  # translation noise from rotation
     alpha5: float = 0.2  # strafe noise from translation (omnidirectional only)
     # Sensor model.
     laser_model_type: str = "likelihood_field"
@@ -60,8 +86,8 @@ class AmclParams:
     laser_min_range: float = -1.0  # <0: use the scan's range_min
     laser_max_range: float = 100.0  # <0: use the scan's range_max
     laser_likelihood_max_dist: float = 2.0
-    z_hit: float = 0.5
-    z_rand: float = 0.5
+    z_hit: float = 0.95
+    z_rand: float = 0.05
     z_short: float = 0.05
     z_max: float = 0.05
     sigma_hit: float = 0.2
@@ -75,7 +101,7 @@ class AmclParams:
     max_particles: int = 2000
     # maprecog's extension: the global start and the KLD bound of a map get at
     # least this many particles per square metre of free space (0: nav2's fixed count).
-    particles_per_m2: float = 0.0
+    particles_per_m2: float = 20.0
     pf_err: float = 0.05
     pf_z: float = 0.99
     resample_interval: int = 1
@@ -90,35 +116,71 @@ class AmclParams:
     def __post_init__(self) -> None:
         model = _MOTION_ALIASES.get(self.robot_model_type, self.robot_model_type)
         object.__setattr__(self, "robot_model_type", model)
-        _check(model in MOTION_MODELS, f"robot_model_type must be one of {MOTION_MODELS}, not {model!r}")
+        _check(
+            model in MOTION_MODELS,
+            f"robot_model_type must be one of {MOTION_MODELS}, not {model!r}",
+        )
         _check(
             self.laser_model_type in LASER_MODELS,
             f"laser_model_type must be one of {LASER_MODELS}, not {self.laser_model_type!r}",
         )
-        for name in ("alpha1", "alpha2", "alpha3", "alpha4", "alpha5", "z_short", "z_max",
-                     "lambda_short", "beam_skip_distance", "recovery_alpha_slow",
-                     "recovery_alpha_fast", "update_min_d", "update_min_a", "z_hit", "z_rand"):
-            _check(_finite(getattr(self, name)) and getattr(self, name) >= 0,
-                   f"{name} must be a finite number >= 0, not {getattr(self, name)!r}")
+        for name in (
+            "alpha1",
+            "alpha2",
+            "alpha3",
+            "alpha4",
+            "alpha5",
+            "z_short",
+            "z_max",
+            "lambda_short",
+            "beam_skip_distance",
+            "recovery_alpha_slow",
+            "recovery_alpha_fast",
+            "update_min_d",
+            "update_min_a",
+            "z_hit",
+            "z_rand",
+        ):
+            _check(
+                _finite(getattr(self, name)) and getattr(self, name) >= 0,
+                f"{name} must be a finite number >= 0, not {getattr(self, name)!r}",
+            )
         _check(self.z_hit + self.z_rand > 0, "z_hit + z_rand must be > 0")
         _check(_finite(self.sigma_hit) and self.sigma_hit > 0, "sigma_hit must be > 0")
-        _check(_finite(self.laser_likelihood_max_dist) and self.laser_likelihood_max_dist > 0,
-               "laser_likelihood_max_dist must be > 0")
-        _check(isinstance(self.max_beams, int) and self.max_beams >= 2, "max_beams must be an integer >= 2")
-        _check(isinstance(self.min_particles, int) and self.min_particles >= 1,
-               "min_particles must be an integer >= 1")
-        _check(isinstance(self.max_particles, int) and self.max_particles >= self.min_particles,
-               "max_particles must be an integer >= min_particles")
-        _check(_finite(self.particles_per_m2) and self.particles_per_m2 >= 0,
-               "particles_per_m2 must be a finite number >= 0")
+        _check(
+            _finite(self.laser_likelihood_max_dist) and self.laser_likelihood_max_dist > 0,
+            "laser_likelihood_max_dist must be > 0",
+        )
+        _check(
+            isinstance(self.max_beams, int) and self.max_beams >= 2,
+            "max_beams must be an integer >= 2",
+        )
+        _check(
+            isinstance(self.min_particles, int) and self.min_particles >= 1,
+            "min_particles must be an integer >= 1",
+        )
+        _check(
+            isinstance(self.max_particles, int) and self.max_particles >= self.min_particles,
+            "max_particles must be an integer >= min_particles",
+        )
+        _check(
+            _finite(self.particles_per_m2) and self.particles_per_m2 >= 0,
+            "particles_per_m2 must be a finite number >= 0",
+        )
         _check(0 < self.pf_err < 1, "pf_err must be in (0, 1)")
         _check(0.5 <= self.pf_z < 1, "pf_z must be a probability in [0.5, 1) (see README: pf_z)")
-        _check(isinstance(self.resample_interval, int) and self.resample_interval >= 1,
-               "resample_interval must be an integer >= 1")
-        _check(0 <= self.beam_skip_threshold <= 1 and 0 <= self.beam_skip_error_threshold <= 1,
-               "beam_skip_threshold and beam_skip_error_threshold must be in [0, 1]")
-        _check(len(self.laser_pose) == 3 and all(_finite(v) for v in self.laser_pose),
-               "laser_pose must be three finite numbers x,y,yaw")
+        _check(
+            isinstance(self.resample_interval, int) and self.resample_interval >= 1,
+            "resample_interval must be an integer >= 1",
+        )
+        _check(
+            0 <= self.beam_skip_threshold <= 1 and 0 <= self.beam_skip_error_threshold <= 1,
+            "beam_skip_threshold and beam_skip_error_threshold must be in [0, 1]",
+        )
+        _check(
+            len(self.laser_pose) == 3 and all(_finite(v) for v in self.laser_pose),
+            "laser_pose must be three finite numbers x,y,yaw",
+        )
 
     @property
     def kld_z(self) -> float:
@@ -177,7 +239,9 @@ def _check(condition: bool, message: str) -> None:
 _FIELDS = {f.name: f for f in dataclasses.fields(AmclParams)}
 
 
-def amcl_params_from_mapping(values: dict, source: str | None = None, base: AmclParams | None = None):
+def amcl_params_from_mapping(
+    values: dict, source: str | None = None, base: AmclParams | None = None
+):
     """Build AmclParams from a nav2 ``amcl: ros__parameters:`` mapping or a flat one."""
     if "amcl" in values and isinstance(values["amcl"], dict):
         values = values["amcl"]
@@ -205,7 +269,9 @@ def amcl_params_from_mapping(values: dict, source: str | None = None, base: Amcl
             elif not isinstance(value, str):
                 raise TypeError
         except (TypeError, ValueError) as err:
-            raise ConfigError(f"parameter {key!r} has the wrong type: {value!r}", path=source) from err
+            raise ConfigError(
+                f"parameter {key!r} has the wrong type: {value!r}", path=source
+            ) from err
         changes[key] = value
     try:
         return (base or AmclParams()).replace(**changes)

@@ -55,7 +55,7 @@ class OccupancyGrid:
         return float(np.count_nonzero(self.cells == FREE)) * self.resolution**2
 
     def world_to_map(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray | None = None):
-        """World poses -> poses in the map frame (origin at the lower-left corner, axes along the grid)."""
+        """World poses -> map frame (origin at the lower-left corner, axes along the grid)."""
         ox, oy, oyaw = self.origin
         c, s = np.cos(oyaw), np.sin(oyaw)
         dx, dy = np.asarray(x) - ox, np.asarray(y) - oy

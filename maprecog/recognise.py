@@ -111,10 +111,13 @@ class Recogniser:
         self.filters = list(
             self.pool.map(
                 lambda item: MapFilter(
-                    item[0], self.params.amcl, range_max, int(item[1]),
+                    item[0],
+                    self.params.amcl,
+                    range_max,
+                    int(item[1]),
                     self.params.belief.evidence_temperature,
                 ),
-                zip(self.grids, seeds),
+                zip(self.grids, seeds, strict=True),
             )
         )
 
@@ -131,7 +134,9 @@ class Recogniser:
         self.scans += 1
         odom = np.array(scan.odom, dtype=np.float64)
         a = self.params.amcl
-        if self.last_odom is not None and not _moved(self.last_odom, odom, a.update_min_d, a.update_min_a):
+        if self.last_odom is not None and not _moved(
+            self.last_odom, odom, a.update_min_d, a.update_min_a
+        ):
             return None
         laser = LaserFrame.build(scan.ranges, scan.geometry, a)
         old = self.last_odom
@@ -144,7 +149,7 @@ class Recogniser:
         b = self.params.belief
         per_map = {}
         logs = np.empty(len(steps))
-        for i, (name, st) in enumerate(zip(self.names, steps)):
+        for i, (name, st) in enumerate(zip(self.names, steps, strict=True)):
             f = invalid_fraction(st.not_free, st.particles)
             norm = covariance_norm(st.covariance, b.cov_norm)
             logs[i] = log_likelihood(b.likelihood, f, norm, st.log_evidence)
@@ -163,7 +168,7 @@ class Recogniser:
             step=number,
             stamp=float(scan.stamp),
             scan_index=index,
-            beliefs={n: float(p) for n, p in zip(self.names, probs)},
+            beliefs={n: float(p) for n, p in zip(self.names, probs, strict=True)},
             maps=per_map,
         )
         self.history.append(record)
@@ -176,7 +181,7 @@ class Recogniser:
 
     def result(self, interrupted: bool = False) -> Recognition:
         probs = self.belief.probabilities
-        beliefs = {n: float(p) for n, p in zip(self.names, probs)}
+        beliefs = {n: float(p) for n, p in zip(self.names, probs, strict=True)}
         winner = None
         pose = None
         if self.history:
@@ -203,7 +208,9 @@ def _world_pose(grid: OccupancyGrid, step: FilterStep) -> dict:
     x, y, theta = grid.map_to_world(*step.pose)
     theta = math.atan2(math.sin(float(theta)), math.cos(float(theta)))
     yaw = grid.origin[2]
-    rot = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0, 0, 1]])
+    rot = np.array(
+        [[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0, 0, 1]]
+    )
     cov = rot @ step.covariance @ rot.T
     return {"x": float(x), "y": float(y), "theta": theta, "covariance": cov.tolist()}
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import math
 
+import naive
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-import naive
 from maprecog.kernels import field, motion, resample, sensor, stats
 
 
@@ -19,7 +19,9 @@ def _state(seed: int = 1) -> np.ndarray:
 
 
 @settings(max_examples=40, deadline=None)
-@given(arrays(np.uint8, st.tuples(st.integers(1, 12), st.integers(1, 12)), elements=st.integers(0, 1)))
+@given(
+    arrays(np.uint8, st.tuples(st.integers(1, 12), st.integers(1, 12)), elements=st.integers(0, 1))
+)
 def test_distance_field_matches_brute_force(targets):
     got = field.distance_field(targets, 0.05, 0.4)
     want = naive.distance_field(targets, 0.05, 0.4)
@@ -43,9 +45,11 @@ def test_likelihood_field_matches_reference():
 def test_score_table_is_nav2_mixture_cubed():
     dist = np.array([[0.0, 0.1, 2.0]], dtype=np.float32)
     cube = sensor.score_table(dist, 0.5, 0.5, 0.2, 100.0, 0)
-    pz = 0.5 * np.exp(-dist.astype(float) ** 2 / 0.08) + 0.5 / 100.0
+    pz = 0.5 * np.exp(-(dist.astype(float) ** 2) / 0.08) + 0.5 / 100.0
     np.testing.assert_allclose(cube, pz**3, rtol=1e-5)
-    np.testing.assert_allclose(sensor.score_table(dist, 0.5, 0.5, 0.2, 100.0, 1), np.log(pz), rtol=1e-5)
+    np.testing.assert_allclose(
+        sensor.score_table(dist, 0.5, 0.5, 0.2, 100.0, 1), np.log(pz), rtol=1e-5
+    )
 
 
 def test_beam_ray_march_finds_wall_at_known_range():
@@ -87,8 +91,25 @@ def _resample(w, min_n, max_n, seed=1):
     keys = np.empty(1 << math.ceil(math.log2(2 * max_n + 1)), dtype=np.int64)
     free = np.arange(4, dtype=np.int64)
     count = resample.kld_resample(
-        px, py, pt, w, n, ox, oy, ot, positions, keys, min_n, max_n, 0.05, 2.326, 0.0,
-        free, 2, 0.05, _state(seed),
+        px,
+        py,
+        pt,
+        w,
+        n,
+        ox,
+        oy,
+        ot,
+        positions,
+        keys,
+        min_n,
+        max_n,
+        0.05,
+        2.326,
+        0.0,
+        free,
+        2,
+        0.05,
+        _state(seed),
     )
     return ox[:count].astype(int)
 
@@ -157,13 +178,24 @@ def test_cloud_stats_match_reference_and_pick_heaviest_cluster():
     table = 2048
     out = np.empty(13)
     clusters = stats.cloud_stats(
-        xy[:, 0].copy(), xy[:, 1].copy(), pt, w, 400, np.empty(table, np.int64),
-        np.empty(table, np.int64), np.empty(400, np.int64), np.empty(table), np.empty((table, 6)), out,
+        xy[:, 0].copy(),
+        xy[:, 1].copy(),
+        pt,
+        w,
+        400,
+        np.empty(table, np.int64),
+        np.empty(table, np.int64),
+        np.empty(400, np.int64),
+        np.empty(table),
+        np.empty((table, 6)),
+        out,
     )
     assert clusters == 2
     heavy = slice(0, 300)
     assert out[0] == pytest.approx(np.average(a[:, 0], weights=w[heavy]))
-    assert out[2] == pytest.approx(np.arctan2(np.dot(w[heavy], np.sin(pt[heavy])), np.dot(w[heavy], np.cos(pt[heavy]))))
+    assert out[2] == pytest.approx(
+        np.arctan2(np.dot(w[heavy], np.sin(pt[heavy])), np.dot(w[heavy], np.cos(pt[heavy])))
+    )
     mx, my, mt, cxx, cyy, cxy, cyaw = naive.cloud_moments(xy[:, 0], xy[:, 1], pt, w)
     np.testing.assert_allclose(out[3:10], [mx, my, mt, cxx, cyy, cyaw, cxy], rtol=1e-9)
 
@@ -181,10 +213,28 @@ def test_count_not_free_matches_lookup(seed, dx, dy):
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3), st.floats(-10, 10), st.floats(0, 1), st.integers(0, 2**32))
+@given(
+    st.floats(-1e3, 1e3),
+    st.floats(-1e3, 1e3),
+    st.floats(-10, 10),
+    st.floats(0, 1),
+    st.integers(0, 2**32),
+)
 def test_motion_keeps_poses_finite_and_yaw_wrapped(dx, dy, dyaw, alpha, seed):
     n = 64
     px, py, pt = np.zeros(n), np.zeros(n), np.zeros(n)
-    motion.sample_differential(px, py, pt, n, np.zeros(3), np.array([dx, dy, dyaw]), alpha, alpha, alpha, alpha, _state(seed))
+    motion.sample_differential(
+        px,
+        py,
+        pt,
+        n,
+        np.zeros(3),
+        np.array([dx, dy, dyaw]),
+        alpha,
+        alpha,
+        alpha,
+        alpha,
+        _state(seed),
+    )
     assert np.all(np.isfinite(px)) and np.all(np.isfinite(py))
     assert np.all(np.abs(pt) <= np.pi + 1e-12)

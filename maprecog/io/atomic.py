@@ -21,6 +21,9 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "w", **open_kwargs) -
     try:
         with os.fdopen(fd, mode, **open_kwargs) as handle:
             yield handle
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

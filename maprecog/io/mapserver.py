@@ -93,14 +93,25 @@ class _Pixels:
     maxval: int
 
 
+GENERIC_STEM = "map"
+
+
+def map_name(yaml_path: PathArg) -> str:
+    """A map's name: its YAML stem, or its folder's name when the file is plain ``map.yaml``."""
+    path = Path(yaml_path)
+    if path.stem == GENERIC_STEM and path.resolve().parent.name:
+        return path.resolve().parent.name
+    return path.stem
+
+
 def read_map(yaml_path: PathArg) -> OccupancyGrid:
-    """Load a map_server map; the grid is named after the YAML file's stem."""
+    """Load a map_server map, named by :func:`map_name`."""
     yaml_path = Path(yaml_path)
     meta = _read_metadata(yaml_path)
     pixels = _read_image(meta, yaml_path)
     cells = _classify(pixels, meta)
     return OccupancyGrid(
-        name=yaml_path.stem,
+        name=map_name(yaml_path),
         cells=np.ascontiguousarray(cells[::-1]),
         resolution=meta.resolution,
         origin=meta.origin,
@@ -109,16 +120,18 @@ def read_map(yaml_path: PathArg) -> OccupancyGrid:
 
 
 def read_maps(paths: PathArg | Iterable[PathArg]) -> list[OccupancyGrid]:
-    """Load every map named by ``paths``: YAML files, or folders whose ``*.yaml`` are all maps.
+    """Load every map named by ``paths``: YAML files, or folders of maps.
 
-    Map names (YAML stems) must be unique, since results are reported by name.
+    A folder's maps are its ``*.yaml`` files or, if it has none, the
+    ``*/map.yaml`` of its subfolders (a folder of data sets, each named by its
+    folder). Map names must be unique, since results are reported by name.
     """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     yaml_files: list[Path] = []
     for path in map(Path, paths):
         if path.is_dir():
-            found = sorted(path.glob("*.yaml"))
+            found = sorted(path.glob("*.yaml")) or sorted(path.glob(f"*/{GENERIC_STEM}.yaml"))
             if not found:
                 raise MapError(
                     "folder contains no *.yaml map files; give a folder of map_server maps "
@@ -133,12 +146,13 @@ def read_maps(paths: PathArg | Iterable[PathArg]) -> list[OccupancyGrid]:
 
     unique: dict[str, Path] = {}
     for path in yaml_files:
-        earlier = unique.get(path.stem)
+        name = map_name(path)
+        earlier = unique.get(name)
         if earlier is None:
-            unique[path.stem] = path
+            unique[name] = path
         elif os.path.realpath(earlier) != os.path.realpath(path):
             raise MapError(
-                f"two maps are named '{path.stem}' (also {earlier}); map names are the YAML "
+                f"two maps are named '{name}' (also {earlier}); map names are the YAML "
                 "file names and must be unique, so rename one of them",
                 path=path,
             )

@@ -49,7 +49,7 @@ def table_shift(size):
 
 @njit(cache=True, nogil=True, inline="always")
 def table_slot(keys, key, shift):
-    """Slot of ``key`` in the open-addressing table ``keys`` (its slot, or the empty one to fill)."""
+    """Slot of ``key`` in the open-addressing table ``keys`` (its own, or the empty one)."""
     mask = keys.shape[0] - 1
     slot = int((np.uint64(key) * _HASH) >> shift) & mask
     while keys[slot] != _EMPTY and keys[slot] != key:
@@ -83,8 +83,25 @@ def _bit_reverse(k, bits):
 
 @njit(cache=True, nogil=True)
 def kld_resample(
-    px, py, pt, w, n, out_x, out_y, out_t, positions, keys, min_n, max_n, pf_err, z,
-    random_prob, free_cells, width, resolution, state,
+    px,
+    py,
+    pt,
+    w,
+    n,
+    out_x,
+    out_y,
+    out_t,
+    positions,
+    keys,
+    min_n,
+    max_n,
+    pf_err,
+    z,
+    random_prob,
+    free_cells,
+    width,
+    resolution,
+    state,
 ):
     """Draw the next particle set into out_*; return its size.
 

@@ -63,8 +63,23 @@ def likelihood_field(px, py, pt, n, bx, by, score, inv_resolution, off_map_score
 
 @njit(cache=True, nogil=True)
 def likelihood_field_prob(
-    px, py, pt, n, bx, by, log_score, dist, inv_resolution, off_map_log_score,
-    do_beamskip, skip_distance, skip_threshold, skip_error_threshold, scratch, counts, out,
+    px,
+    py,
+    pt,
+    n,
+    bx,
+    by,
+    log_score,
+    dist,
+    inv_resolution,
+    off_map_log_score,
+    do_beamskip,
+    skip_distance,
+    skip_threshold,
+    skip_error_threshold,
+    scratch,
+    counts,
+    out,
 ):
     """nav2 likelihood_field_prob: log p = sum of log pz, with optional beam skipping.
 
@@ -138,8 +153,27 @@ def march_ray(block, ox, oy, dx, dy, max_cells):
 
 @njit(cache=True, nogil=True, fastmath=True)
 def beam(
-    px, py, pt, n, laser_x, laser_y, laser_yaw, cos_b, sin_b, obs, block, resolution,
-    range_max, z_hit, z_short, z_max, z_rand, sigma_hit, lambda_short, product, out,
+    px,
+    py,
+    pt,
+    n,
+    laser_x,
+    laser_y,
+    laser_yaw,
+    cos_b,
+    sin_b,
+    obs,
+    block,
+    resolution,
+    range_max,
+    z_hit,
+    z_short,
+    z_max,
+    z_rand,
+    sigma_hit,
+    lambda_short,
+    product,
+    out,
 ):
     """nav2 beam model: p = 1 + sum of pz^3 with pz from the ray-cast expected range.
 

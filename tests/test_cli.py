@@ -1,0 +1,114 @@
+"""The command line: exit codes, one-line errors, JSON schema, reproducibility."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from maprecog_cli.main import cli
+
+REPO = Path(__file__).resolve().parents[1]
+MAPS = str(REPO / "maps")
+STUDY = str(REPO / "scans" / "study.csv")
+
+
+def _run(*args):
+    return CliRunner().invoke(cli, list(args))
+
+
+def test_run_prints_ranking_steps_and_pose():
+    result = _run("run", "--maps", MAPS, "--scans", STUDY)
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    assert lines[0].split() == ["rank", "map", "belief"]
+    assert lines[1].split()[:2] == ["1", "study"]
+    assert any(line.startswith("decided on study after") for line in lines)
+    assert any(line.startswith("pose on study:") for line in lines)
+
+
+def test_json_document_has_the_documented_fields():
+    result = _run("run", "--maps", MAPS, "--scans", STUDY, "--json")
+    assert result.exit_code == 0
+    doc = json.loads(result.output)
+    for key in (
+        "winner",
+        "decided",
+        "steps",
+        "threshold",
+        "likelihood",
+        "ranking",
+        "pose",
+        "history",
+    ):
+        assert key in doc
+    assert [r["rank"] for r in doc["ranking"]] == list(range(1, 7))
+    assert len(doc["pose"]["covariance"]) == 3
+    step = doc["history"][0]
+    assert set(step) >= {"step", "stamp", "beliefs"}
+    assert set(step["maps"]["study"]) >= {"f", "cov_norm", "particles"}
+    assert sum(doc["ranking"][i]["belief"] for i in range(6)) == pytest.approx(1.0)
+
+
+def test_same_seed_gives_identical_json_across_thread_counts():
+    one = _run("run", "--maps", MAPS, "--scans", STUDY, "--json", "--seed", "7", "--threads", "1")
+    two = _run("run", "--maps", MAPS, "--scans", STUDY, "--json", "--seed", "7", "--threads", "2")
+    assert one.exit_code == two.exit_code == 0
+    assert one.output == two.output
+    other = _run("run", "--maps", MAPS, "--scans", STUDY, "--json", "--seed", "8")
+    assert json.loads(other.output)["history"] != json.loads(one.output)["history"]
+
+
+def test_jsonl_streams_one_line_per_update_then_the_result():
+    result = _run("run", "--maps", MAPS, "--scans", STUDY, "--jsonl")
+    assert result.exit_code == 0
+    records = [json.loads(line) for line in result.output.splitlines()]
+    assert all(r["type"] == "step" for r in records[:-1])
+    assert records[-1]["type"] == "result"
+    assert len(records) - 1 == records[-1]["updates"]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--maps", "nowhere/", "--scans", STUDY], "nowhere"),
+        (["--maps", MAPS, "--scans", "missing.csv"], "missing.csv"),
+        (["--maps", MAPS, "--scans", STUDY, "--set", "alpha1=-1"], "alpha1"),
+        (["--maps", MAPS, "--scans", STUDY, "--set", "no_such_param=1"], "no_such_param"),
+    ],
+)
+def test_bad_input_is_one_line_on_stderr_with_exit_status_2(args, message):
+    result = _run("run", *args)
+    assert result.exit_code == 2
+    assert "Traceback" not in result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: ") and message in lines[0]
+
+
+def test_bad_csv_row_names_file_and_line(tmp_path):
+    log = tmp_path / "bad.csv"
+    text = Path(STUDY).read_text().splitlines()
+    header_index = next(i for i, line in enumerate(text) if not line.startswith("#"))
+    fields = text[header_index + 2].split(",")
+    fields[1] = "oops"
+    text[header_index + 2] = ",".join(fields)
+    log.write_text("\n".join(text[: header_index + 5]) + "\n")
+    result = _run("run", "--maps", MAPS, "--scans", str(log))
+    assert result.exit_code == 2
+    assert f"bad.csv:{header_index + 3}:" in result.output
+
+
+def test_output_file_is_written_and_nothing_is_left_on_error(tmp_path):
+    out = tmp_path / "result.json"
+    ok = _run("run", "--maps", MAPS, "--scans", STUDY, "--json", "-o", str(out))
+    assert ok.exit_code == 0 and json.loads(out.read_text())["winner"] == "study"
+    failed = tmp_path / "failed.json"
+    bad = _run("run", "--maps", MAPS, "--scans", "missing.csv", "--json", "-o", str(failed))
+    assert bad.exit_code == 2
+    assert list(tmp_path.iterdir()) == [out]
+
+
+def test_every_command_has_help_with_an_example():
+    for name, command in cli.commands.items():
+        assert command.help and "Example:" in command.help, name

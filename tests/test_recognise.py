@@ -1,0 +1,88 @@
+"""Belief arithmetic by hand, and recognition end to end on bundled and real data."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from maprecog.belief import MapBelief, covariance_norm, invalid_fraction, log_likelihood
+from maprecog.config import AmclParams, BeliefParams, RunParams
+from maprecog.io.mapserver import read_maps
+from maprecog.io.registry import open_scans
+from maprecog.recognise import recognise
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_belief_update_matches_hand_computation():
+    belief = MapBelief(3)
+    # Likelihoods 1, 2, 1 then 1, 2, 4 (in log space): posterior is proportional to 1 : 4 : 4.
+    belief.update(np.log([1.0, 2.0, 1.0]))
+    probs = belief.update(np.log([1.0, 2.0, 4.0]))
+    np.testing.assert_allclose(probs, [1 / 9, 4 / 9, 4 / 9], rtol=1e-12)
+
+
+def test_belief_survives_likelihoods_that_underflow_in_linear_space():
+    belief = MapBelief(2)
+    probs = belief.update(np.array([-2000.0, -2001.0]))
+    np.testing.assert_allclose(probs, [1 / (1 + math.e**-1), 1 / (1 + math.e)], rtol=1e-12)
+
+
+def test_paper_likelihoods_and_norms():
+    cov = np.array([[0.04, 0.01, 0.0], [0.01, 0.09, 0.0], [0.0, 0.0, 0.16]])
+    diag = math.sqrt(0.04**2 + 0.09**2 + 0.16**2)
+    assert covariance_norm(cov, "diag") == pytest.approx(diag)
+    assert covariance_norm(cov, "trace") == pytest.approx(0.29)
+    assert covariance_norm(cov, "frobenius") == pytest.approx(math.sqrt(np.sum(cov**2)))
+    assert covariance_norm(cov, "det") == pytest.approx(np.linalg.det(cov))
+    f = invalid_fraction(9, 99)
+    assert f == pytest.approx(0.1)
+    assert invalid_fraction(0, 1000) > 0
+    assert log_likelihood("full", f, diag, 0.0) == pytest.approx(-math.log(f * diag))
+    assert log_likelihood("covariance", f, diag, 0.0) == pytest.approx(-math.log(diag))
+    assert log_likelihood("invalid", f, diag, 0.0) == pytest.approx(-math.log(f))
+    assert log_likelihood("evidence", f, diag, -3.5) == -3.5
+
+
+@pytest.mark.parametrize("environment", ["study", "turtle_world"])
+def test_bundled_log_is_recognised_on_its_own_environment(environment):
+    grids = read_maps([REPO / "maps"])
+    result = recognise(grids, open_scans(REPO / "scans" / f"{environment}.csv"))
+    assert result.winner == environment
+    assert result.decided and result.steps is not None
+    assert result.beliefs[environment] >= 0.95
+
+
+def test_intel_room_window_is_recognised(radish):
+    grids = read_maps([radish / "intel" / "rooms" / "maps"])
+    window = radish / "intel" / "rooms" / "segments" / "intel_t11" / "0.csv"
+    result = recognise(grids, open_scans(window))
+    assert result.winner == "intel_t11"
+    assert result.decided
+    # The pose estimate on the winning map is near the ground truth of the deciding scan.
+    scans = list(open_scans(window))
+    decided_scan = scans[result.history[-1].scan_index]
+    assert (
+        math.hypot(result.pose["x"] - decided_scan.gt[0], result.pose["y"] - decided_scan.gt[1])
+        < 1.0
+    )
+
+
+def test_no_stop_keeps_updating_to_the_end(radish):
+    grids = read_maps([radish / "intel" / "rooms" / "maps"])
+    window = radish / "intel" / "rooms" / "segments" / "intel_t01" / "1.csv"
+    params = RunParams(belief=BeliefParams(stop=False))
+    result = recognise(grids, open_scans(window), params)
+    assert result.scans == len(list(open_scans(window)))
+    assert result.updates > result.steps
+
+
+def test_robot_that_never_moves_gets_one_update_and_no_decision():
+    grids = read_maps([REPO / "maps"])
+    first = next(iter(open_scans(REPO / "scans" / "study.csv")))
+    result = recognise(grids, [first] * 30, RunParams(amcl=AmclParams()))
+    assert result.updates == 1
+    assert not result.decided and result.steps is None

@@ -3,7 +3,7 @@
 ``AmclParams`` accepts a nav2 params YAML (``amcl: ros__parameters:``) or a
 flat mapping, so a user can paste the configuration of their robot. Defaults
 are nav2's except where the shared Radish logs showed that nav2's value fails
-(see README, "Parameters"): those differences are listed in ``NAV2_DIFFERENCES``.
+(see README, "Parameters").
 """
 
 from __future__ import annotations
@@ -31,18 +31,6 @@ _MOTION_ALIASES = {
     "omni": "omnidirectional",
 }
 
-# Where maprecog's defaults differ from nav2's, and why (measured on the shared
-# Radish windows; see README, "Parameters").
-NAV2_DIFFERENCES = {
-    "alpha1": 0.2,
-    "alpha2": 0.2,
-    "alpha3": 0.2,
-    "alpha4": 0.2,
-    "z_hit": 0.5,
-    "z_rand": 0.5,
-    "particles_per_m2": 0.0,
-}
-
 # Parameters of nav2's AMCL that only matter to a ROS node (frames, topics, tf).
 _ROS_ONLY = frozenset(
     {
@@ -64,7 +52,6 @@ _ROS_ONLY = frozenset(
         "introspection_mode",
         "gui_publish_rate",
         "use_map_topic",
-        "first_map_only_",
     }
 )
 

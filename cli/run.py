@@ -61,6 +61,8 @@ def run(map_paths, scans, scan_format, as_json, jsonl, output, progress, **optio
 
     with progress_bar(progress and not jsonl, scans) as bar:
         result = recognise(grids, bar.wrap(stream), params, on_step=emit_step if jsonl else None)
+    for warning in result.warnings:
+        click.echo(f"Warning: {warning}", err=True)
     if jsonl:
         dump_json({"type": "result", **result_to_dict(result)}, sys.stdout, indent=None)
         return

@@ -19,11 +19,12 @@ from maprecog.grid import OccupancyGrid
 from maprecog.kernels import field, motion, resample, sensor, stats
 from maprecog.scans import ScanGeometry
 
-# A filter has left global localisation once KLD has cut its cloud below this
-# share of the starting budget (its particles occupy few histogram bins: one
-# pose or a few symmetric ones). Only then may its map be decided on: the
-# evidence of a diffuse cloud is too noisy to decide on.
-SETTLED_SHARE = 0.5
+# A filter has left global localisation once its cloud occupies at most this
+# many histogram bins (0.5 m x 0.5 m x 10 deg): one pose, or a few symmetric
+# ones. Only then may its map be decided on: the evidence of a diffuse cloud
+# reflects map structure more than the robot's scans. Counted in bins, not
+# particles, so that a big map's cloud is not "settled" while still spread out.
+SETTLED_BINS = 200
 # Particles on which the map evidence is scored with the beam model.
 EVIDENCE_SAMPLES = 256
 
@@ -88,7 +89,9 @@ class FilterStep:
     """What one filter update reports to the recogniser."""
 
     log_evidence: float  # log p(z_t | z_1:t-1, map), tempered beam model (see _beam_evidence)
-    converged: bool  # the cloud has concentrated (see SETTLED_SHARE)
+    converged: bool  # the cloud has concentrated (see SETTLED_BINS)
+    fit: float  # best mean log pz per beam (beam model) among the evidence draws
+    bins: int  # histogram bins the cloud occupies
     particles: int
     not_free: int  # particles on cells that are not free
     pose: tuple[float, float, float]  # heaviest cluster mean, map frame
@@ -131,7 +134,7 @@ class MapFilter:
         self.slot_of = np.empty(cap, dtype=np.int64)
         self.cluster_w = np.empty(table)
         self.cluster_sums = np.empty((table, 6))
-        self.summary = np.empty(13)
+        self.summary = np.empty(14)
         self.state = np.array([np.uint64(seed)], dtype=np.uint64)
         self.w_slow = 0.0
         self.w_fast = 0.0
@@ -203,9 +206,9 @@ class MapFilter:
                     p.alpha5,
                     self.state,
                 )
-        map_evidence = self._beam_evidence(laser, n)
         self._score(laser, n)
         filter_evidence = sensor.reweight(self.w, self.loglik, n)
+        map_evidence = self._beam_evidence(laser, n, filter_evidence)
         random_prob = self._recovery_probability(filter_evidence)
         self.updates += 1
         if self.updates % p.resample_interval == 0:
@@ -231,7 +234,9 @@ class MapFilter:
         cov[0, 1] = cov[1, 0] = s[9]
         return FilterStep(
             log_evidence=float(map_evidence),
-            converged=bool(n < SETTLED_SHARE * self.capacity),
+            converged=bool(s[13] <= SETTLED_BINS),
+            bins=int(s[13]),
+            fit=self.fit,
             particles=int(n),
             not_free=int(not_free),
             pose=(float(s[0]), float(s[1]), float(s[2])),
@@ -239,14 +244,17 @@ class MapFilter:
             clusters=int(clusters),
         )
 
-    def _beam_evidence(self, laser: LaserFrame, n: int) -> float | None:
-        """log mean of tempered beam likelihoods over a subsample of the predicted cloud.
+    def _beam_evidence(self, laser: LaserFrame, n: int, filter_evidence: float) -> float:
+        """log p(z_t | z_1:t-1, map) under the tempered beam model, by importance sampling.
 
         The likelihood-field models are not normalised over the measured range,
         so a cluttered map explains any scan well; the beam model (as a product
         over beams, raised to ``evidence_temperature`` because beams are not
         independent) is, so the map evidence is scored with it whatever model
-        the filter tracks with.
+        the filter tracks with. Ray casting every particle would be too slow, so
+        a few are drawn from the filter's posterior (which sits where the scan
+        fits) and reweighted by beam / filter likelihood:
+        Z_beam = Z_filter * mean(b / l) over the draws.
         """
         k = min(EVIDENCE_SAMPLES, n)
         index = resample.systematic_indices(self.w, n, k, self.state)
@@ -254,9 +262,10 @@ class MapFilter:
         self._ey[:k] = self.y[index]
         self._et[:k] = self.t[index]
         self._beam(laser, self._ex, self._ey, self._et, k, self._eloglik, True)
-        values = self._eloglik[:k] * self.evidence_temperature
-        top = float(values.max())
-        return top + math.log(float(np.mean(np.exp(values - top))))
+        self.fit = float(self._eloglik[:k].max()) / laser.ranges.size
+        ratios = self._eloglik[:k] * self.evidence_temperature - self.loglik[index]
+        top = float(ratios.max())
+        return filter_evidence + top + math.log(float(np.mean(np.exp(ratios - top))))
 
     def _beam(self, laser, x, y, t, n, out, product=False) -> None:
         p = self.params

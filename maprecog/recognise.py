@@ -21,6 +21,7 @@ from maprecog.belief import MapBelief, covariance_norm, invalid_fraction, log_li
 from maprecog.config import RunParams
 from maprecog.errors import MaprecogError, ScanLogError
 from maprecog.grid import OccupancyGrid
+from maprecog.io.csvlog import TruncatedRowError
 from maprecog.kernels.motion import angle_diff
 from maprecog.scans import Scan
 
@@ -35,6 +36,7 @@ class MapStep:
     log_likelihood: float
     log_evidence: float
     converged: bool
+    fit: float
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,7 @@ class Recognition:
     params: RunParams
     history: list[StepRecord] = field(default_factory=list)
     interrupted: bool = False
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def ranking(self) -> list[tuple[str, float]]:
@@ -154,7 +157,7 @@ class Recogniser:
             norm = covariance_norm(st.covariance, b.cov_norm)
             logs[i] = log_likelihood(b.likelihood, f, norm, st.log_evidence)
             per_map[name] = MapStep(
-                f, norm, st.particles, float(logs[i]), st.log_evidence, st.converged
+                f, norm, st.particles, float(logs[i]), st.log_evidence, st.converged, st.fit
             )
         if self.decided_at is None or not b.stop:
             probs = self.belief.update(logs)
@@ -179,7 +182,7 @@ class Recogniser:
         """True once the belief has decided and further updates would not change it."""
         return self.decided_at is not None and self.params.belief.stop
 
-    def result(self, interrupted: bool = False) -> Recognition:
+    def result(self, interrupted: bool = False, warnings: list[str] | None = None) -> Recognition:
         probs = self.belief.probabilities
         beliefs = {n: float(p) for n, p in zip(self.names, probs, strict=True)}
         winner = None
@@ -201,6 +204,7 @@ class Recogniser:
             params=self.params,
             history=self.history,
             interrupted=interrupted,
+            warnings=list(warnings or []),
         )
 
 
@@ -221,9 +225,14 @@ def recognise(
     params: RunParams | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
 ) -> Recognition:
-    """Run recognition over a scan stream; stop early once decided (unless --no-stop)."""
+    """Run recognition over a scan stream; stop early once decided (unless --no-stop).
+
+    A stream cut off in the middle of its last row (a live pipe that was closed)
+    ends the run with the results so far and a warning; Ctrl-C does the same.
+    """
     recogniser = Recogniser(grids, params or RunParams())
     interrupted = False
+    warnings = []
     try:
         for scan in scans:
             record = recogniser.feed(scan)
@@ -231,8 +240,10 @@ def recognise(
                 on_step(record)
             if recogniser.finished:
                 break
+    except TruncatedRowError as err:
+        warnings.append(f"{err}; results are for the scans before it")
     except KeyboardInterrupt:
         interrupted = True
     finally:
         recogniser.close()
-    return recogniser.result(interrupted=interrupted)
+    return recogniser.result(interrupted=interrupted, warnings=warnings)

@@ -42,6 +42,7 @@ def step_to_dict(record: StepRecord) -> dict:
                 "log_likelihood": m.log_likelihood,
                 "log_evidence": m.log_evidence,
                 "converged": m.converged,
+                "fit": m.fit,
             }
             for name, m in record.maps.items()
         },
@@ -63,6 +64,7 @@ def result_to_dict(result: Recognition, include_history: bool = True) -> dict:
         "cov_norm": belief.cov_norm,
         "seed": result.params.seed,
         "interrupted": result.interrupted,
+        "warnings": list(result.warnings),
         "ranking": [
             {"map": name, "rank": rank, "belief": b}
             for rank, (name, b) in enumerate(result.ranking, start=1)

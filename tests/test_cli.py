@@ -112,3 +112,16 @@ def test_output_file_is_written_and_nothing_is_left_on_error(tmp_path):
 def test_every_command_has_help_with_an_example():
     for name, command in cli.commands.items():
         assert command.help and "Example:" in command.help, name
+
+
+def test_stream_cut_off_mid_row_ends_with_results_so_far(tmp_path):
+    text = Path(STUDY).read_text()
+    cut = tmp_path / "cut.csv"
+    cut.write_text(text[: len(text) // 2].rsplit(",", 1)[0])  # last row ends mid-way, no newline
+    result = CliRunner().invoke(
+        cli, ["run", "--maps", MAPS, "--scans", str(cut), "--json", "--no-stop"]
+    )
+    assert result.exit_code == 0
+    doc = json.loads(result.stdout)
+    assert doc["updates"] > 0 and doc["warnings"]
+    assert "Warning:" in result.stderr

@@ -176,7 +176,7 @@ def test_cloud_stats_match_reference_and_pick_heaviest_cluster():
     pt = np.concatenate([rng.normal(0.3, 0.05, 300), rng.normal(-2.0, 0.05, 100)])
     w = rng.random(400)
     table = 2048
-    out = np.empty(13)
+    out = np.empty(14)
     clusters = stats.cloud_stats(
         xy[:, 0].copy(),
         xy[:, 1].copy(),
@@ -191,6 +191,11 @@ def test_cloud_stats_match_reference_and_pick_heaviest_cluster():
         out,
     )
     assert clusters == 2
+    bins = {
+        (int(x // 0.5), int(y // 0.5), int((t + np.pi) // np.radians(10)))
+        for x, y, t in zip(xy[:, 0], xy[:, 1], pt, strict=True)
+    }
+    assert out[13] == len(bins)
     heavy = slice(0, 300)
     assert out[0] == pytest.approx(np.average(a[:, 0], weights=w[heavy]))
     assert out[2] == pytest.approx(

@@ -34,11 +34,12 @@ def _find(parent, a):
 
 @njit(cache=True, nogil=True)
 def cloud_stats(px, py, pt, w, n, keys, parent, slot_of, cluster_w, cluster_sums, out):
-    """Fill ``out`` (13 floats) and return the number of clusters.
+    """Fill ``out`` (14 floats) and return the number of clusters.
 
     out[0:3]: mean (x, y, yaw) of the heaviest cluster; out[3:6]: mean of the
     whole set; out[6:9]: var x, var y, var yaw; out[9]: cov xy; out[10]: weight
-    share of the heaviest cluster; out[11:13]: its var x and var y. Scratch:
+    share of the heaviest cluster; out[11:13]: its var x and var y; out[13]:
+    the number of occupied histogram bins. Scratch:
     ``keys`` as in kld_resample, ``parent``/``cluster_w`` buffers of the table's
     size, ``slot_of`` (>= n), ``cluster_sums`` (table size, 6).
     """
@@ -115,4 +116,9 @@ def cloud_stats(px, py, pt, w, n, keys, parent, slot_of, cluster_w, cluster_sums
     out[10] = bw / sw
     out[11] = max(cluster_sums[best, 4] / bw - out[0] * out[0], 0.0)
     out[12] = max(cluster_sums[best, 5] / bw - out[1] * out[1], 0.0)
+    bins = 0
+    for s in range(size):
+        if keys[s] != _EMPTY:
+            bins += 1
+    out[13] = bins
     return clusters

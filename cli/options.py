@@ -124,6 +124,14 @@ belief_options = _compose(
         help="Belief at which the run decides.",
     ),
     click.option(
+        "--min-fit",
+        type=float,
+        default=None,
+        metavar="LOGP",
+        help="Decide only when the leading map's best pose has at least this mean log beam "
+        "likelihood per beam (default log 0.4 = -0.92; lower it for very noisy scans).",
+    ),
+    click.option(
         "--no-stop",
         is_flag=True,
         help="Keep updating the belief to the end of the log after deciding.",
@@ -175,6 +183,7 @@ def build_run_params(
     likelihood,
     cov_norm,
     threshold,
+    min_fit,
     no_stop,
 ):
     """RunParams from the defaults, then the params file, then the command line."""
@@ -209,9 +218,15 @@ def build_run_params(
             raise ConfigError(f"--laser-pose takes X,Y,YAW, not {laser_pose!r}") from err
     if changes:
         amcl = amcl_params_from_mapping(changes, source=None, base=amcl)
-    belief = BeliefParams(
-        likelihood=likelihood, cov_norm=cov_norm, threshold=threshold, stop=not no_stop
-    )
+    belief_values = {
+        "likelihood": likelihood,
+        "cov_norm": cov_norm,
+        "threshold": threshold,
+        "stop": not no_stop,
+    }
+    if min_fit is not None:
+        belief_values["min_fit"] = min_fit
+    belief = BeliefParams(**belief_values)
     return RunParams(amcl=amcl, belief=belief, seed=seed, threads=threads)
 
 

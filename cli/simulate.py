@@ -48,38 +48,88 @@ def _command_line(ctx: click.Context) -> str:
 
 
 @click.command()
-@click.option("--map", "map_path", required=True, type=click.Path(dir_okay=False),
-              help="map_server YAML of the map to drive on.")
-@click.option("--waypoints", "waypoints_path", type=click.Path(dir_okay=False),
-              help="CSV of waypoints, header x,y or x,y,theta (world frame of the map).")
-@click.option("--rectangle", type=FloatList(3, "X,Y,THETA"),
-              help="Drive the paper's rectangle loop from this start pose (m, m, rad).")
-@click.option("--rectangle-size", type=FloatList(2, "LENGTH,WIDTH"), default="3,1",
-              show_default=True, help="Rectangle ahead length and leftward width (m).")
-@click.option("--lidar", type=click.Choice(["lds-01", "sick-lms"]), default="lds-01",
-              show_default=True, help="Laser preset (LDS-01: 360 beams, 3.5 m; SICK LMS: 181 "
-              "beams over 180 deg, 80 m; both 5 Hz).")
+@click.option(
+    "--map",
+    "map_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="map_server YAML of the map to drive on.",
+)
+@click.option(
+    "--waypoints",
+    "waypoints_path",
+    type=click.Path(dir_okay=False),
+    help="CSV of waypoints, header x,y or x,y,theta (world frame of the map).",
+)
+@click.option(
+    "--rectangle",
+    type=FloatList(3, "X,Y,THETA"),
+    help="Drive the paper's rectangle loop from this start pose (m, m, rad).",
+)
+@click.option(
+    "--rectangle-size",
+    type=FloatList(2, "LENGTH,WIDTH"),
+    default="3,1",
+    show_default=True,
+    help="Rectangle ahead length and leftward width (m).",
+)
+@click.option(
+    "--lidar",
+    type=click.Choice(["lds-01", "sick-lms"]),
+    default="lds-01",
+    show_default=True,
+    help="Laser preset (LDS-01: 360 beams, 3.5 m; SICK LMS: 181 "
+    "beams over 180 deg, 80 m; both 5 Hz).",
+)
 @click.option("--beams", type=int, help="Override the number of beams.")
 @click.option("--fov", "fov_deg", type=float, help="Override the field of view (degrees).")
 @click.option("--range-min", type=float, help="Override the minimum range (m).")
 @click.option("--range-max", type=float, help="Override the maximum range (m).")
 @click.option("--rate", type=float, help="Override the scan rate (Hz).")
-@click.option("--speed", type=float, default=0.1, show_default=True,
-              help="Driving speed (m/s).")
-@click.option("--angular-speed", type=float, default=0.5, show_default=True,
-              help="Turning speed at corners (rad/s).")
-@click.option("--range-noise", type=float, default=0.01, show_default=True,
-              help="Standard deviation of the Gaussian range noise (m).")
-@click.option("--dropout", type=float, default=0.0, show_default=True,
-              help="Probability that a reading is lost (written as nan).")
-@click.option("--short", type=float, default=0.0, show_default=True,
-              help="Probability of a spurious short reading (uniform up to the true range).")
-@click.option("--odom-drift", type=FloatList(2, "TRANS,ROT"), default="0.05,0.05",
-              show_default=True,
-              help="Odometry error: translation fraction, rotation fraction per rad.")
+@click.option("--speed", type=float, default=0.1, show_default=True, help="Driving speed (m/s).")
+@click.option(
+    "--angular-speed",
+    type=float,
+    default=0.5,
+    show_default=True,
+    help="Turning speed at corners (rad/s).",
+)
+@click.option(
+    "--range-noise",
+    type=float,
+    default=0.01,
+    show_default=True,
+    help="Standard deviation of the Gaussian range noise (m).",
+)
+@click.option(
+    "--dropout",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Probability that a reading is lost (written as nan).",
+)
+@click.option(
+    "--short",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Probability of a spurious short reading (uniform up to the true range).",
+)
+@click.option(
+    "--odom-drift",
+    type=FloatList(2, "TRANS,ROT"),
+    default="0.05,0.05",
+    show_default=True,
+    help="Odometry error: translation fraction, rotation fraction per rad.",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Scan log to write (CSV v1).")
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Scan log to write (CSV v1).",
+)
 @reports_errors
 def simulate(
     map_path: str,
@@ -123,15 +173,24 @@ def simulate(
     from maprecog.simulate import lidar_preset, read_waypoints, rectangle_waypoints, simulate_log
 
     grid = read_map(map_path)
-    laser = lidar_preset(lidar, beams=beams, fov_deg=fov_deg, range_min=range_min,
-                         range_max=range_max, rate_hz=rate)
+    laser = lidar_preset(
+        lidar, beams=beams, fov_deg=fov_deg, range_min=range_min, range_max=range_max, rate_hz=rate
+    )
     if rectangle is not None:
         waypoints = rectangle_waypoints(*rectangle, *rectangle_size)
     else:
         waypoints = read_waypoints(waypoints_path)
     scans = simulate_log(
-        grid, waypoints, laser, rng_seed=seed, range_noise_sd=range_noise, dropout_prob=dropout,
-        short_prob=short, odom_drift=odom_drift, speed=speed, angular_speed=angular_speed,
+        grid,
+        waypoints,
+        laser,
+        rng_seed=seed,
+        range_noise_sd=range_noise,
+        dropout_prob=dropout,
+        short_prob=short,
+        odom_drift=odom_drift,
+        speed=speed,
+        angular_speed=angular_speed,
     )
     source = "source: simulated by " + _command_line(click.get_current_context())
     write_csv_log(output, scans, comments=[source, f"recorded in: {grid.name}"])

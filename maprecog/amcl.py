@@ -19,12 +19,6 @@ from maprecog.grid import OccupancyGrid
 from maprecog.kernels import field, motion, resample, sensor, stats
 from maprecog.scans import ScanGeometry
 
-# A filter has left global localisation once its cloud occupies at most this
-# many histogram bins (0.5 m x 0.5 m x 10 deg): one pose, or a few symmetric
-# ones. Only then may its map be decided on: the evidence of a diffuse cloud
-# reflects map structure more than the robot's scans. Counted in bins, not
-# particles, so that a big map's cloud is not "settled" while still spread out.
-SETTLED_BINS = 200
 # Particles on which the map evidence is scored with the beam model.
 EVIDENCE_SAMPLES = 256
 
@@ -89,7 +83,6 @@ class FilterStep:
     """What one filter update reports to the recogniser."""
 
     log_evidence: float  # log p(z_t | z_1:t-1, map), tempered beam model (see _beam_evidence)
-    converged: bool  # the cloud has concentrated (see SETTLED_BINS)
     fit: float  # best mean log pz per beam (beam model) among the evidence draws
     bins: int  # histogram bins the cloud occupies
     particles: int
@@ -234,7 +227,6 @@ class MapFilter:
         cov[0, 1] = cov[1, 0] = s[9]
         return FilterStep(
             log_evidence=float(map_evidence),
-            converged=bool(s[13] <= SETTLED_BINS),
             bins=int(s[13]),
             fit=self.fit,
             particles=int(n),

@@ -193,12 +193,17 @@ class BeliefParams:
     stop: bool = True  # stop updating the belief once it passes the threshold
     # Exponent on the beam-model scan likelihood in the evidence (beams are correlated).
     evidence_temperature: float = 0.1
+    # A run decides only when the leading map also explains the scan: its best
+    # hypothesis has a mean log pz per beam of at least this (log 0.4: a
+    # geometric-mean beam likelihood of 0.4 under the beam model).
+    min_fit: float = math.log(0.4)
 
     def __post_init__(self) -> None:
         _check(self.likelihood in LIKELIHOODS, f"likelihood must be one of {LIKELIHOODS}")
         _check(self.cov_norm in COV_NORMS, f"cov_norm must be one of {COV_NORMS}")
         _check(0.5 < self.threshold <= 1.0, "threshold must be in (0.5, 1]")
         _check(0 < self.evidence_temperature <= 1.0, "evidence_temperature must be in (0, 1]")
+        _check(_finite(self.min_fit) and self.min_fit <= 0, "min_fit must be a number <= 0")
 
 
 @dataclass(frozen=True)

@@ -35,8 +35,8 @@ class MapStep:
     particles: int
     log_likelihood: float
     log_evidence: float
-    converged: bool
-    fit: float
+    fit: float  # best mean log pz per beam among the evidence draws (beam model)
+    bins: int  # histogram bins the cloud occupies
 
 
 @dataclass(frozen=True)
@@ -157,7 +157,7 @@ class Recogniser:
             norm = covariance_norm(st.covariance, b.cov_norm)
             logs[i] = log_likelihood(b.likelihood, f, norm, st.log_evidence)
             per_map[name] = MapStep(
-                f, norm, st.particles, float(logs[i]), st.log_evidence, st.converged, st.fit
+                f, norm, st.particles, float(logs[i]), st.log_evidence, st.fit, st.bins
             )
         if self.decided_at is None or not b.stop:
             probs = self.belief.update(logs)
@@ -165,7 +165,7 @@ class Recogniser:
             probs = self.belief.probabilities
         number = len(self.history) + 1
         best = int(np.argmax(probs))
-        if self.decided_at is None and probs[best] >= b.threshold and steps[best].converged:
+        if self.decided_at is None and probs[best] >= b.threshold and steps[best].fit >= b.min_fit:
             self.decided_at = number
         record = StepRecord(
             step=number,

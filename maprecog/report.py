@@ -41,8 +41,8 @@ def step_to_dict(record: StepRecord) -> dict:
                 "particles": m.particles,
                 "log_likelihood": m.log_likelihood,
                 "log_evidence": m.log_evidence,
-                "converged": m.converged,
                 "fit": m.fit,
+                "bins": m.bins,
             }
             for name, m in record.maps.items()
         },

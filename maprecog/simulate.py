@@ -38,14 +38,18 @@ class Lidar:
 LIDARS: dict[str, Lidar] = {
     # ROBOTIS LDS-01 on a TurtleBot3: 360 beams at 1 deg from 0, 0.12-3.5 m, 5 Hz, mm readings.
     "lds-01": Lidar(
-        "lds-01", ScanGeometry(0.0, math.radians(1.0), 0.12, 3.5, 360), rate_hz=5.0,
+        "lds-01",
+        ScanGeometry(0.0, math.radians(1.0), 0.12, 3.5, 360),
+        rate_hz=5.0,
         range_decimals=3,
     ),
     # SICK LMS 2xx in its 80 m / cm mode: 181 beams at 1 deg over 180 deg from -90 deg.
     # The scanner sweeps at up to 75 Hz; 5 Hz is the rate the classic data sets were
     # logged at over a serial line, and keeps logs comparable with the LDS-01 ones.
     "sick-lms": Lidar(
-        "sick-lms", ScanGeometry(-math.pi / 2.0, math.radians(1.0), 0.02, 80.0, 181), rate_hz=5.0,
+        "sick-lms",
+        ScanGeometry(-math.pi / 2.0, math.radians(1.0), 0.02, 80.0, 181),
+        rate_hz=5.0,
         range_decimals=2,
     ),
 }
@@ -162,14 +166,16 @@ def read_waypoints(path: str | os.PathLike[str]) -> np.ndarray:
                 if fields not in (["x", "y"], ["x", "y", "theta"]):
                     raise ConfigError(
                         f"waypoints header must be 'x,y' or 'x,y,theta', got {line!r}",
-                        path=path, line=number,
+                        path=path,
+                        line=number,
                     )
                 header = fields
                 continue
             if len(fields) != len(header):
                 raise ConfigError(
                     f"expected {len(header)} fields ({','.join(header)}), got {len(fields)}",
-                    path=path, line=number,
+                    path=path,
+                    line=number,
                 )
             values = []
             for name, text in zip(header, fields, strict=True):
@@ -191,8 +197,9 @@ def read_waypoints(path: str | os.PathLike[str]) -> np.ndarray:
                 values.append(math.nan)
             rows.append((values[0], values[1], values[2]))
     if header is None:
-        raise ConfigError("waypoints file is empty (expected a header 'x,y' or 'x,y,theta')",
-                          path=path)
+        raise ConfigError(
+            "waypoints file is empty (expected a header 'x,y' or 'x,y,theta')", path=path
+        )
     if len(rows) < 2:
         raise ConfigError(f"need at least 2 waypoints, got {len(rows)}", path=path)
     return np.array(rows, dtype=np.float64)
@@ -287,9 +294,7 @@ def path_clearance(grid: OccupancyGrid, waypoints: np.ndarray) -> float:
     return float(min(best, edge))
 
 
-def _plan(
-    wps: np.ndarray, speed: float, angular_speed: float
-) -> tuple[np.ndarray, np.ndarray]:
+def _plan(wps: np.ndarray, speed: float, angular_speed: float) -> tuple[np.ndarray, np.ndarray]:
     """Motion legs (turn in place or drive straight) through the waypoints, in their frame.
 
     Returns (legs, ends): legs (M, 6) rows of start (x, y, theta) and change
@@ -448,7 +453,12 @@ def _cast_all(grid: OccupancyGrid, poses: np.ndarray, geo: ScanGeometry) -> np.n
     out = np.empty((poses.shape[0], geo.n_beams), dtype=np.float64)
     for k in range(poses.shape[0]):
         out[k] = cast_scan(
-            occupied, grid.resolution, poses[k, 0], poses[k, 1], poses[k, 2], bearings,
+            occupied,
+            grid.resolution,
+            poses[k, 0],
+            poses[k, 1],
+            poses[k, 2],
+            bearings,
             geo.range_max,
         )
     return out

@@ -56,28 +56,32 @@ def test_bundled_log_is_recognised_on_its_own_environment(environment):
     assert result.beliefs[environment] >= 0.95
 
 
-def test_intel_room_window_is_recognised(radish):
+def _position_error(result, scans):
+    truth = scans[result.history[-1].scan_index].gt
+    return math.hypot(result.pose["x"] - truth[0], result.pose["y"] - truth[1])
+
+
+def test_intel_room_window_is_recognised_with_an_honest_pose(radish):
     grids = read_maps([radish / "intel" / "rooms" / "maps"])
     window = radish / "intel" / "rooms" / "segments" / "intel_t11" / "0.csv"
-    result = recognise(grids, open_scans(window))
+    scans = list(open_scans(window))
+    result = recognise(grids, scans)
     assert result.winner == "intel_t11"
     assert result.decided
-    # The pose estimate on the winning map is near the ground truth of the deciding scan.
-    scans = list(open_scans(window))
-    decided_scan = scans[result.history[-1].scan_index]
-    assert (
-        math.hypot(result.pose["x"] - decided_scan.gt[0], result.pose["y"] - decided_scan.gt[1])
-        < 1.0
-    )
+    # Deciding early, the cloud may still be spread out: the pose estimate must
+    # then say so through its covariance.
+    cov = result.pose["covariance"]
+    assert _position_error(result, scans) <= 2.0 * math.sqrt(cov[0][0] + cov[1][1])
 
 
-def test_no_stop_keeps_updating_to_the_end(radish):
+def test_no_stop_keeps_updating_and_the_pose_converges(radish):
     grids = read_maps([radish / "intel" / "rooms" / "maps"])
-    window = radish / "intel" / "rooms" / "segments" / "intel_t01" / "1.csv"
-    params = RunParams(belief=BeliefParams(stop=False))
-    result = recognise(grids, open_scans(window), params)
-    assert result.scans == len(list(open_scans(window)))
+    window = radish / "intel" / "rooms" / "segments" / "intel_t11" / "0.csv"
+    scans = list(open_scans(window))
+    result = recognise(grids, scans, RunParams(belief=BeliefParams(stop=False)))
+    assert result.scans == len(scans)
     assert result.updates > result.steps
+    assert _position_error(result, scans) < 0.5
 
 
 def test_robot_that_never_moves_gets_one_update_and_no_decision():

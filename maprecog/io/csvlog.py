@@ -390,6 +390,4 @@ def _check_writable(scan: Scan, first: Scan, previous_stamp: float, count: int, 
     scalars = [scan.stamp, *scan.odom, *(scan.gt or ()), geometry.angle_min]
     scalars += [geometry.angle_increment, geometry.range_min, geometry.range_max]
     if not all(math.isfinite(value) for value in scalars):
-        raise ScanLogError(
-            f"{where} has a non-finite stamp, odom, geometry or gt value", path=name
-        )
+        raise ScanLogError(f"{where} has a non-finite stamp, odom, geometry or gt value", path=name)

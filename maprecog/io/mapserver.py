@@ -471,11 +471,7 @@ def _end_of_line(data: bytes, pos: int) -> int:
 
 def _plain_pgm_raster(text: bytes, count: int, width: int, height: int, path: Path) -> np.ndarray:
     """Whitespace-separated decimal samples of a P2 file (``#`` comments allowed)."""
-    tokens = [
-        token
-        for line in text.splitlines()
-        for token in line.split(b"#", 1)[0].split()
-    ]
+    tokens = [token for line in text.splitlines() for token in line.split(b"#", 1)[0].split()]
     if len(tokens) < count:
         raise MapError(
             f"PGM data is truncated: the header says {width} x {height} = {count} pixels "

@@ -72,6 +72,11 @@ class Recognition:
         return sorted(self.beliefs.items(), key=lambda item: (-item[1], item[0]))
 
 
+# A run decides once the leading map has explained the scan (fit >= min_fit)
+# at this many consecutive updates: one lucky fit is not enough.
+EXPLAINED_UPDATES = 2
+
+
 def _thread_count(requested: int, n_maps: int) -> int:
     cores = os.cpu_count() or 1
     return max(1, min(requested if requested > 0 else cores, n_maps))
@@ -100,6 +105,7 @@ class Recogniser:
         self.last_odom: np.ndarray | None = None
         self.history: list[StepRecord] = []
         self.decided_at: int | None = None
+        self._explaining: tuple[int, int] = (-1, 0)  # (leading map, updates it has explained)
         self.scans = 0
         self.pool = ThreadPoolExecutor(_thread_count(params.threads, len(grids)))
         self._last_steps: list[FilterStep] | None = None
@@ -165,7 +171,14 @@ class Recogniser:
             probs = self.belief.probabilities
         number = len(self.history) + 1
         best = int(np.argmax(probs))
-        if self.decided_at is None and probs[best] >= b.threshold and steps[best].fit >= b.min_fit:
+        explains = steps[best].fit >= b.min_fit
+        leader, count = self._explaining
+        self._explaining = (best, count + 1 if best == leader else 1) if explains else (-1, 0)
+        if (
+            self.decided_at is None
+            and probs[best] >= b.threshold
+            and self._explaining[1] >= EXPLAINED_UPDATES
+        ):
             self.decided_at = number
         record = StepRecord(
             step=number,

@@ -89,7 +89,6 @@ class FilterStep:
     not_free: int  # particles on cells that are not free
     pose: tuple[float, float, float]  # heaviest cluster mean, map frame
     covariance: np.ndarray  # 3x3 over x, y, yaw (nav2's /amcl_pose layout)
-    clusters: int
 
 
 class MapFilter:
@@ -201,13 +200,13 @@ class MapFilter:
                 )
         self._score(laser, n)
         filter_evidence = sensor.reweight(self.w, self.loglik, n)
-        map_evidence = self._beam_evidence(laser, n, filter_evidence)
+        map_evidence, fit = self._beam_evidence(laser, n, filter_evidence)
         random_prob = self._recovery_probability(filter_evidence)
         self.updates += 1
         if self.updates % p.resample_interval == 0:
             self._resample(random_prob)
         n = self.n
-        clusters = stats.cloud_stats(
+        stats.cloud_stats(
             self.x,
             self.y,
             self.t,
@@ -228,16 +227,20 @@ class MapFilter:
         return FilterStep(
             log_evidence=float(map_evidence),
             bins=int(s[13]),
-            fit=self.fit,
+            fit=fit,
             particles=int(n),
             not_free=int(not_free),
             pose=(float(s[0]), float(s[1]), float(s[2])),
             covariance=cov,
-            clusters=int(clusters),
         )
 
-    def _beam_evidence(self, laser: LaserFrame, n: int, filter_evidence: float) -> float:
-        """log p(z_t | z_1:t-1, map) under the tempered beam model, by importance sampling.
+    def _beam_evidence(
+        self, laser: LaserFrame, n: int, filter_evidence: float
+    ) -> tuple[float, float]:
+        """(log p(z_t | z_1:t-1, map), fit) under the tempered beam model.
+
+        The evidence is estimated by importance sampling; ``fit`` is the best
+        mean log pz per beam among the draws (how well the map can explain z_t).
 
         The likelihood-field models are not normalised over the measured range,
         so a cluttered map explains any scan well; the beam model (as a product
@@ -254,10 +257,11 @@ class MapFilter:
         self._ey[:k] = self.y[index]
         self._et[:k] = self.t[index]
         self._beam(laser, self._ex, self._ey, self._et, k, self._eloglik, True)
-        self.fit = float(self._eloglik[:k].max()) / laser.ranges.size
+        fit = float(self._eloglik[:k].max()) / laser.ranges.size
         ratios = self._eloglik[:k] * self.evidence_temperature - self.loglik[index]
         top = float(ratios.max())
-        return filter_evidence + top + math.log(float(np.mean(np.exp(ratios - top))))
+        evidence = filter_evidence + top + math.log(float(np.mean(np.exp(ratios - top))))
+        return evidence, fit
 
     def _beam(self, laser, x, y, t, n, out, product=False) -> None:
         p = self.params

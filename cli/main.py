@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import click
+from maprecog_cli.evaluate import evaluate
+from maprecog_cli.render import render
 from maprecog_cli.run import run
 from maprecog_cli.simulate import simulate
 
@@ -14,4 +16,6 @@ def cli() -> None:
 
 
 cli.add_command(run)
+cli.add_command(evaluate)
+cli.add_command(render)
 cli.add_command(simulate)

@@ -88,7 +88,7 @@ amcl_options = _compose(
     ),
     click.option(
         "--seed",
-        type=int,
+        type=click.IntRange(0),
         default=0,
         show_default=True,
         help="Seed of all random draws: the same seed gives the same JSON.",
@@ -101,14 +101,15 @@ amcl_options = _compose(
     ),
 )
 
+likelihood_option = click.option(
+    "--likelihood",
+    type=click.Choice(LIKELIHOODS),
+    default="evidence",
+    show_default=True,
+    help="Observation likelihood of a map's particle cloud.",
+)
+
 belief_options = _compose(
-    click.option(
-        "--likelihood",
-        type=click.Choice(LIKELIHOODS),
-        default="evidence",
-        show_default=True,
-        help="Observation likelihood of a map's particle cloud.",
-    ),
     click.option(
         "--cov-norm",
         type=click.Choice(COV_NORMS),
@@ -234,6 +235,9 @@ class _NoBar:
     def wrap(self, iterable):
         return iterable
 
+    def advance(self) -> None:
+        pass
+
 
 class _Bar:
     def __init__(self, bar) -> None:
@@ -244,10 +248,13 @@ class _Bar:
             self.bar.update(1)
             yield item
 
+    def advance(self) -> None:
+        self.bar.update(1)
+
 
 @contextlib.contextmanager
-def progress_bar(enabled: bool | None, label: str):
-    """A tqdm bar counting scans on stderr; off when stderr is not a terminal."""
+def progress_bar(enabled: bool | None, label: str, unit: str = " scans", total: int | None = None):
+    """A tqdm bar on stderr; off when stderr is not a terminal."""
     if enabled is None:
         enabled = sys.stderr.isatty()
     if not enabled:
@@ -255,5 +262,5 @@ def progress_bar(enabled: bool | None, label: str):
         return
     from tqdm import tqdm
 
-    with tqdm(desc=str(label), unit=" scans", file=sys.stderr, leave=False) as bar:
+    with tqdm(desc=str(label), unit=unit, total=total, file=sys.stderr, leave=False) as bar:
         yield _Bar(bar)

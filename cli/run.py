@@ -10,6 +10,7 @@ from maprecog_cli.options import (
     amcl_options,
     belief_options,
     build_run_params,
+    likelihood_option,
     output_options,
     progress_bar,
     scan_options,
@@ -27,10 +28,17 @@ from maprecog_cli.options import (
 )
 @scan_options
 @amcl_options
+@likelihood_option
 @belief_options
 @output_options
+@click.option(
+    "--plot",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Also draw the belief of every map against the filter update into this PNG.",
+)
 @reports_errors
-def run(map_paths, scans, scan_format, as_json, jsonl, output, progress, **options) -> None:
+def run(map_paths, scans, scan_format, as_json, jsonl, output, progress, plot, **options) -> None:
     """Run AMCL on every candidate map over the scan log and rank the maps.
 
     Prints the ranking (rank, map, belief), the number of filter updates until
@@ -63,6 +71,8 @@ def run(map_paths, scans, scan_format, as_json, jsonl, output, progress, **optio
         result = recognise(grids, bar.wrap(stream), params, on_step=emit_step if jsonl else None)
     for warning in result.warnings:
         click.echo(f"Warning: {warning}", err=True)
+    if plot is not None:
+        draw_belief_plot(result, plot, title=f"{scans} on {len(grids)} maps")
     if jsonl:
         dump_json({"type": "result", **result_to_dict(result)}, sys.stdout, indent=None)
         return
@@ -86,3 +96,20 @@ def write_result(output, text: str | None, doc: dict | None) -> None:
             dump_json(doc, handle)
         else:
             handle.write(text)
+
+
+def draw_belief_plot(result, path, title: str, truth: str | None = None) -> None:
+    """The belief of every map after each filter update of ``result``, as a PNG."""
+    from maprecog.plots import plot_beliefs
+
+    if not result.history:
+        raise DataError("no filter update happened, so there is no belief to plot")
+    plot_beliefs(
+        [r.step for r in result.history],
+        {name: [r.beliefs[name] for r in result.history] for name in result.maps},
+        path,
+        threshold=result.params.belief.threshold,
+        decided_at=result.steps,
+        truth=truth,
+        title=title,
+    )

@@ -137,6 +137,12 @@ class MapFilter:
         )
         self.w[:cap] = 1.0 / cap
 
+    def cloud(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the particles, (N, 3) x, y, yaw in the map frame (m, rad), and weights."""
+        n = self.n
+        poses = np.column_stack((self.x[:n], self.y[:n], self.t[:n]))
+        return poses, self.w[:n].copy()
+
     def _build_model_tables(self) -> None:
         p = self.params
         grid = self.grid

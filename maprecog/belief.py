@@ -76,3 +76,53 @@ class MapBelief:
     @property
     def probabilities(self) -> np.ndarray:
         return np.exp(self.log_belief)
+
+
+# A run decides once the leading map has explained the scan (fit >= min_fit)
+# at this many consecutive updates: one lucky fit is not enough.
+EXPLAINED_UPDATES = 2
+
+
+class BeliefTracker:
+    """The belief over maps and the decision rule, fed one update at a time.
+
+    The run decides at the first update where the leading map's belief reaches
+    ``threshold`` and that map has explained the scan (its best pose's mean log
+    pz per beam >= ``min_fit``) at EXPLAINED_UPDATES consecutive updates. With
+    ``stop`` the belief freezes once decided, as in the paper.
+    """
+
+    def __init__(self, n_maps: int, threshold: float, min_fit: float, stop: bool) -> None:
+        self.belief = MapBelief(n_maps)
+        self.threshold = threshold
+        self.min_fit = min_fit
+        self.stop = stop
+        self.updates = 0
+        self.decided_at: int | None = None
+        self._leader = -1
+        self._explained = 0
+
+    def update(self, log_likelihoods: np.ndarray, fits: np.ndarray) -> np.ndarray:
+        """Fold in one filter update of every map; return the probabilities after it."""
+        self.updates += 1
+        if self.decided_at is None or not self.stop:
+            probs = self.belief.update(log_likelihoods)
+        else:
+            probs = self.belief.probabilities
+        best = int(np.argmax(probs))
+        if fits[best] >= self.min_fit:
+            self._explained = self._explained + 1 if best == self._leader else 1
+            self._leader = best
+        else:
+            self._leader, self._explained = -1, 0
+        if (
+            self.decided_at is None
+            and probs[best] >= self.threshold
+            and self._explained >= EXPLAINED_UPDATES
+        ):
+            self.decided_at = self.updates
+        return probs
+
+    @property
+    def probabilities(self) -> np.ndarray:
+        return self.belief.probabilities

@@ -215,6 +215,9 @@ class RunParams:
     seed: int = 0
     threads: int = 0  # 0: one per core
 
+    def __post_init__(self) -> None:
+        _check(isinstance(self.seed, int) and self.seed >= 0, "seed must be an integer >= 0")
+
 
 def _finite(value) -> bool:
     try:

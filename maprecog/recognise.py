@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import zlib
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from maprecog.amcl import FilterStep, LaserFrame, MapFilter, model_range_limits
-from maprecog.belief import MapBelief, covariance_norm, invalid_fraction, log_likelihood
+from maprecog.belief import BeliefTracker, covariance_norm, invalid_fraction, log_likelihood
 from maprecog.config import RunParams
 from maprecog.errors import MaprecogError, ScanLogError
 from maprecog.grid import OccupancyGrid
@@ -72,9 +73,14 @@ class Recognition:
         return sorted(self.beliefs.items(), key=lambda item: (-item[1], item[0]))
 
 
-# A run decides once the leading map has explained the scan (fit >= min_fit)
-# at this many consecutive updates: one lucky fit is not enough.
-EXPLAINED_UPDATES = 2
+def map_seed(seed: int, name: str) -> int:
+    """The random seed of one map's filter: from the run's seed and the map's name only.
+
+    So a map's filter draws the same numbers whichever other maps are candidates,
+    and ``render`` can show the very cloud that ``run`` used.
+    """
+    entropy = [seed, zlib.crc32(name.encode("utf-8"))]
+    return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0])
 
 
 def _thread_count(requested: int, n_maps: int) -> int:
@@ -99,13 +105,12 @@ class Recogniser:
         self.grids = grids
         self.params = params
         self.names = [g.name for g in grids]
-        self.belief = MapBelief(len(grids))
+        b = params.belief
+        self.tracker = BeliefTracker(len(grids), b.threshold, b.min_fit, b.stop)
         self.filters: list[MapFilter] | None = None
         self.geometry = None
         self.last_odom: np.ndarray | None = None
         self.history: list[StepRecord] = []
-        self.decided_at: int | None = None
-        self._explaining: tuple[int, int] = (-1, 0)  # (leading map, updates it has explained)
         self.scans = 0
         self.pool = ThreadPoolExecutor(_thread_count(params.threads, len(grids)))
         self._last_steps: list[FilterStep] | None = None
@@ -116,14 +121,14 @@ class Recogniser:
     def _start(self, scan: Scan) -> None:
         self.geometry = scan.geometry
         _, range_max = model_range_limits(self.params.amcl, scan.geometry)
-        seeds = np.random.SeedSequence(self.params.seed).generate_state(len(self.grids), np.uint64)
+        seeds = [map_seed(self.params.seed, name) for name in self.names]
         self.filters = list(
             self.pool.map(
                 lambda item: MapFilter(
                     item[0],
                     self.params.amcl,
                     range_max,
-                    int(item[1]),
+                    item[1],
                     self.params.belief.evidence_temperature,
                 ),
                 zip(self.grids, seeds, strict=True),
@@ -158,6 +163,7 @@ class Recogniser:
         b = self.params.belief
         per_map = {}
         logs = np.empty(len(steps))
+        fits = np.array([st.fit for st in steps])
         for i, (name, st) in enumerate(zip(self.names, steps, strict=True)):
             f = invalid_fraction(st.not_free, st.particles)
             norm = covariance_norm(st.covariance, b.cov_norm)
@@ -165,23 +171,9 @@ class Recogniser:
             per_map[name] = MapStep(
                 f, norm, st.particles, float(logs[i]), st.log_evidence, st.fit, st.bins
             )
-        if self.decided_at is None or not b.stop:
-            probs = self.belief.update(logs)
-        else:
-            probs = self.belief.probabilities
-        number = len(self.history) + 1
-        best = int(np.argmax(probs))
-        explains = steps[best].fit >= b.min_fit
-        leader, count = self._explaining
-        self._explaining = (best, count + 1 if best == leader else 1) if explains else (-1, 0)
-        if (
-            self.decided_at is None
-            and probs[best] >= b.threshold
-            and self._explaining[1] >= EXPLAINED_UPDATES
-        ):
-            self.decided_at = number
+        probs = self.tracker.update(logs, fits)
         record = StepRecord(
-            step=number,
+            step=self.tracker.updates,
             stamp=float(scan.stamp),
             scan_index=index,
             beliefs={n: float(p) for n, p in zip(self.names, probs, strict=True)},
@@ -195,8 +187,12 @@ class Recogniser:
         """True once the belief has decided and further updates would not change it."""
         return self.decided_at is not None and self.params.belief.stop
 
+    @property
+    def decided_at(self) -> int | None:
+        return self.tracker.decided_at
+
     def result(self, interrupted: bool = False, warnings: list[str] | None = None) -> Recognition:
-        probs = self.belief.probabilities
+        probs = self.tracker.probabilities
         beliefs = {n: float(p) for n, p in zip(self.names, probs, strict=True)}
         winner = None
         pose = None
@@ -260,3 +256,48 @@ def recognise(
     finally:
         recogniser.close()
     return recogniser.result(interrupted=interrupted, warnings=warnings)
+
+
+@dataclass(frozen=True)
+class CloudSnapshot:
+    """One map's particle cloud after a given filter update, in the map's world frame."""
+
+    step: int
+    stamp: float
+    particles: np.ndarray  # (N, 3) x, y, yaw
+    weights: np.ndarray
+    pose: dict  # the filter's pose estimate, as in Recognition.pose
+    truth: tuple[float, float, float] | None  # the log's ground truth at that scan
+
+
+def cloud_at(
+    grid: OccupancyGrid, scans: Iterable[Scan], step: int, params: RunParams | None = None
+) -> CloudSnapshot:
+    """Run one map's filter to filter update ``step`` and return its cloud.
+
+    The filter is seeded from the run's seed and the map's name (see
+    :func:`map_seed`), so the cloud is the one ``recognise`` saw at that step.
+    """
+    if step < 1:
+        raise MaprecogError(f"the step must be >= 1, not {step}")
+    recogniser = Recogniser([grid], params or RunParams())
+    try:
+        for scan in scans:
+            record = recogniser.feed(scan)
+            if record is None or record.step < step:
+                continue
+            poses, weights = recogniser.filters[0].cloud()
+            wx, wy, wt = grid.map_to_world(poses[:, 0], poses[:, 1], poses[:, 2])
+            return CloudSnapshot(
+                step=step,
+                stamp=float(scan.stamp),
+                particles=np.column_stack((wx, wy, wt)),
+                weights=weights,
+                pose=_world_pose(grid, recogniser._last_steps[0]),
+                truth=scan.gt,
+            )
+    finally:
+        recogniser.close()
+    raise MaprecogError(
+        f"the log has only {len(recogniser.history)} filter updates, fewer than step {step}"
+    )

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import statistics
 from typing import IO
 
 from maprecog.recognise import Recognition, StepRecord
@@ -113,4 +114,129 @@ def format_text(result: Recognition) -> str:
         )
     if result.interrupted:
         lines.append("interrupted: results so far")
+    return "\n".join(lines)
+
+
+def _mean_rank(runs, name: str) -> float:
+    return sum(r.rank_of(name) for r in runs) / len(runs)
+
+
+def evaluation_tables(evaluation, likelihood: str) -> tuple[dict, dict]:
+    """Table I (env -> map -> mean rank over the env's logs) and Table II (env -> steps)."""
+    runs = evaluation.runs_of(likelihood)
+    table1, table2 = {}, {}
+    for env in evaluation.environments():
+        own = [r for r in runs if r.truth == env]
+        table1[env] = {name: _mean_rank(own, name) for name in evaluation.maps}
+        steps = sorted(r.steps for r in own if r.decided and r.winner == env)
+        table2[env] = {
+            "logs": len(own),
+            "decided_right": len(steps),
+            "decided_wrong": sum(1 for r in own if r.decided and r.winner != env),
+            "median_steps": float(statistics.median(steps)) if steps else None,
+        }
+    return table1, table2
+
+
+def evaluation_to_dict(evaluation) -> dict:
+    """An evaluation as one JSON-ready document (schema in the README)."""
+    summary = {}
+    table1 = {}
+    table2 = {}
+    for lik in evaluation.variants:
+        s = evaluation.summary(lik)
+        summary[lik] = {
+            "accuracy": s.accuracy,
+            "correct": s.correct,
+            "logs_with_truth": s.with_truth,
+            "wrong_decisions": s.wrong_decisions,
+            "undecided": s.undecided,
+            "median_steps": s.median_steps,
+        }
+        table1[lik], table2[lik] = evaluation_tables(evaluation, lik)
+    belief = evaluation.params.belief
+    doc = {
+        "schema": SCHEMA_VERSION,
+        "maps": list(evaluation.maps),
+        "likelihoods": list(evaluation.variants),
+        "threshold": belief.threshold,
+        "cov_norm": belief.cov_norm,
+        "seed": evaluation.params.seed,
+        "params": dataclasses.asdict(evaluation.params.amcl),
+        "runs": [
+            {
+                "log": r.log,
+                "truth": r.truth,
+                "likelihood": r.likelihood,
+                "winner": r.winner,
+                "decided": r.decided,
+                "steps": r.steps,
+                "updates": r.updates,
+                "ranking": [
+                    {"map": name, "rank": rank, "belief": b}
+                    for rank, (name, b) in enumerate(r.ranking, start=1)
+                ],
+            }
+            for r in evaluation.runs
+        ],
+        "summary": summary,
+        "table1": table1,
+        "table2": table2,
+    }
+    return _clean(doc)
+
+
+def _grid(header: list[str], rows: list[list[str]]) -> list[str]:
+    """Rows of a text table: first column left-aligned, the others right-aligned."""
+    widths = [max(len(str(c)) for c in col) for col in zip(header, *rows, strict=True)]
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(
+            f"{c:<{w}}" if i == 0 else f"{c:>{w}}"
+            for i, (c, w) in enumerate(zip(cells, widths, strict=True))
+        ).rstrip()
+
+    return [line(header)] + [line(r) for r in rows]
+
+
+def _fmt_rank(value: float) -> str:
+    return str(int(value)) if value == int(value) else f"{value:.1f}"
+
+
+def format_evaluation(evaluation) -> str:
+    """Tables I and II per likelihood, then the comparison of the likelihoods."""
+    lines = []
+    envs = evaluation.environments()
+    for lik in evaluation.variants:
+        table1, table2 = evaluation_tables(evaluation, lik)
+        several = any(t["logs"] > 1 for t in table2.values())
+        lines.append(
+            f"Table I ({lik}): rank of each map (rows) on each environment's logs (columns)"
+            + (", mean over its logs" if several else "")
+        )
+        rows = [[m] + [_fmt_rank(table1[e][m]) for e in envs] for m in evaluation.maps]
+        lines += _grid(["map"] + envs, rows)
+        lines.append("")
+        lines.append(f"Table II ({lik}): filter updates to the threshold on the own map")
+        cells = []
+        for e in envs:
+            t = table2[e]
+            value = "-" if t["median_steps"] is None else _fmt_rank(t["median_steps"])
+            if several:
+                value += f" ({t['decided_right']}/{t['logs']})"
+            cells.append(value)
+        label = "steps (decided right/logs)" if several else "steps"
+        lines += _grid([""] + envs, [[label] + cells])
+        lines.append("")
+    header = ["likelihood", "top-1 accuracy", "median steps", "wrong decisions", "undecided"]
+    rows = []
+    for lik in evaluation.variants:
+        s = evaluation.summary(lik)
+        acc = "-" if s.accuracy is None else f"{s.correct}/{s.with_truth} ({100 * s.accuracy:.0f}%)"
+        med = "-" if s.median_steps is None else _fmt_rank(s.median_steps)
+        rows.append([lik, acc, med, str(s.wrong_decisions), str(s.undecided)])
+    lines += _grid(header, rows)
+    unknown = len({r.log for r in evaluation.runs if r.truth is None})
+    if unknown:
+        lines.append(f"({unknown} logs with no known true map are not scored)")
     return "\n".join(lines)

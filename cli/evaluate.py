@@ -1,0 +1,171 @@
+"""``maprecog evaluate``: every log against every map, the paper's tables and ablation."""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+from pathlib import Path
+
+import click
+from maprecog_cli.common import DataError, reports_errors
+from maprecog_cli.options import amcl_options, belief_options, build_run_params, progress_bar
+from maprecog_cli.run import write_result
+
+from maprecog.config import LIKELIHOODS
+
+
+@click.command()
+@click.option(
+    "--maps",
+    "map_paths",
+    multiple=True,
+    required=True,
+    metavar="PATH",
+    help="Folder of map_server YAML maps or a YAML file; repeatable.",
+)
+@click.option(
+    "--scans",
+    "scan_paths",
+    multiple=True,
+    required=True,
+    metavar="PATH",
+    help="Scan log, or folder searched recursively for logs; repeatable.",
+)
+@click.option(
+    "--format",
+    "scan_format",
+    default=None,
+    metavar="NAME",
+    help="Force the scan-log format instead of guessing it from the file name.",
+)
+@click.option(
+    "--truth",
+    "truth_pairs",
+    multiple=True,
+    metavar="LOG=MAP",
+    help="The true map of a log, when its folder or file name does not say; repeatable.",
+)
+@click.option(
+    "--likelihood",
+    type=click.Choice(LIKELIHOODS + ("all",)),
+    default="evidence",
+    show_default=True,
+    help="Likelihood to evaluate; 'all' runs the ablation on the same filter updates.",
+)
+@amcl_options
+@belief_options
+@click.option(
+    "--workers",
+    type=click.IntRange(0),
+    default=0,
+    help="Logs run at once, in separate processes (0: one per core).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON document (see README).")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Write the result to this file (atomically) instead of stdout.",
+)
+@click.option(
+    "--plots",
+    "plot_dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Write one belief figure per log and likelihood into this folder.",
+)
+@click.option(
+    "--progress/--no-progress",
+    default=None,
+    help="Progress bar on stderr (default: when stderr is a terminal).",
+)
+@reports_errors
+def evaluate(
+    map_paths,
+    scan_paths,
+    scan_format,
+    truth_pairs,
+    likelihood,
+    workers,
+    as_json,
+    output,
+    plot_dir,
+    progress,
+    **options,
+) -> None:
+    """Run every scan log against all the maps and print the paper's tables.
+
+    Table I ranks every map on each environment's logs, Table II gives the
+    filter updates to the threshold; then top-1 accuracy, wrong decisions and
+    undecided logs per likelihood. A log's true map is its parent folder's
+    name when that names a map, else its file stem, else --truth.
+
+    Example:
+
+        maprecog evaluate --maps maps/ --scans scans/ --likelihood all
+    """
+    from maprecog.evaluate import evaluate as run_evaluation
+    from maprecog.evaluate import find_logs
+    from maprecog.io.registry import SCAN_READERS
+    from maprecog.report import evaluation_to_dict, format_evaluation
+
+    params = build_run_params(likelihood="evidence", **options)
+    truth = {}
+    for pair in truth_pairs:
+        log, sep, name = pair.rpartition("=")
+        if not sep or not log or not name:
+            raise DataError(f"--truth takes LOG=MAP, not {pair!r}")
+        truth[log] = name
+    extensions = [e for fmt in SCAN_READERS.values() for e in fmt.extensions]
+    logs = find_logs(scan_paths, extensions)
+    variants = list(LIKELIHOODS) if likelihood == "all" else [likelihood]
+    with progress_bar(progress, "logs", unit=" logs", total=len(logs)) as bar:
+        result = run_evaluation(
+            list(map_paths),
+            logs,
+            params,
+            variants=variants,
+            truth=truth,
+            workers=workers,
+            scan_format=scan_format,
+            on_log_done=lambda _log: bar.advance(),
+        )
+    if plot_dir is not None:
+        write_plots(result, Path(plot_dir))
+    text = None if as_json else format_evaluation(result) + "\n"
+    write_result(output, text, evaluation_to_dict(result) if as_json else None)
+
+
+def _slug(log: str, root: str) -> str:
+    rel = Path(log).resolve()
+    try:
+        rel = rel.relative_to(Path(root).resolve())
+    except ValueError:
+        pass
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", str(rel.with_suffix("")))
+
+
+def write_plots(evaluation, folder: Path) -> None:
+    """One belief figure per log and likelihood, named after the log and the likelihood."""
+    from maprecog.plots import plot_beliefs
+
+    folder.mkdir(parents=True, exist_ok=True)
+    root = os.path.commonpath([str(Path(log).resolve().parent) for log in evaluation.logs])
+    threshold = evaluation.params.belief.threshold
+    for run in evaluation.runs:
+        if run.updates == 0:
+            click.echo(f"Warning: {run.log}: no filter update, no figure", err=True)
+            continue
+        truth = f", true map {run.truth}" if run.truth else ""
+        plot_beliefs(
+            list(range(1, run.updates + 1)),
+            {name: run.beliefs[:, i] for i, name in enumerate(evaluation.maps)},
+            folder / f"{_slug(run.log, root)}.{run.likelihood}.png",
+            threshold=threshold,
+            decided_at=run.steps,
+            truth=run.truth,
+            title=f"{run.log} ({run.likelihood}{truth})",
+        )
+    sys.stderr.flush()

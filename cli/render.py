@@ -1,0 +1,75 @@
+"""``maprecog render``: a map with its particle cloud after a given filter update."""
+
+from __future__ import annotations
+
+import click
+from maprecog_cli.common import reports_errors
+from maprecog_cli.options import amcl_options, build_run_params, scan_options
+
+
+@click.command()
+@click.option(
+    "--map",
+    "map_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="The map_server YAML of the map to draw.",
+)
+@scan_options
+@click.option(
+    "--step",
+    type=click.IntRange(1),
+    required=True,
+    help="Draw the cloud after this filter update (1 = the first scan, the uniform start).",
+)
+@amcl_options
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="PNG file to write (atomically).",
+)
+@click.option(
+    "--scale",
+    type=click.IntRange(1),
+    default=None,
+    help="Pixels per map cell (default: about 800 px on the longer side).",
+)
+@reports_errors
+def render(map_path, scans, scan_format, step, output, scale, **options) -> None:
+    """Draw the map, the particle cloud of filter update STEP, the pose estimate
+    and, when the log has it, the ground truth.
+
+    The map's filter runs alone with the same seed as in ``maprecog run``, so
+    the cloud is the one that run saw on this map at that step.
+
+    Example:
+
+        maprecog render --map maps/study.yaml --scans scans/study.csv --step 3 -o study3.png
+    """
+    from maprecog.io.mapserver import read_map
+    from maprecog.io.registry import open_scans
+    from maprecog.recognise import cloud_at
+    from maprecog.render import render_cloud
+
+    params = build_run_params(
+        likelihood="evidence",
+        cov_norm="diag",
+        threshold=0.95,
+        min_fit=None,
+        no_stop=True,
+        **options,
+    )
+    grid = read_map(map_path)
+    snap = cloud_at(grid, open_scans(scans, scan_format), step, params)
+    pose = snap.pose
+    render_cloud(
+        grid,
+        snap.particles,
+        output,
+        pose=(pose["x"], pose["y"], pose["theta"]),
+        truth=snap.truth,
+        scale=scale,
+        title=f"{grid.name}, filter update {step} ({len(snap.particles)} particles)",
+    )

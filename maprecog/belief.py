@@ -88,15 +88,23 @@ class BeliefTracker:
 
     The run decides at the first update where the leading map's belief reaches
     ``threshold`` and that map has explained the scan (its best pose's mean log
-    pz per beam >= ``min_fit``) at EXPLAINED_UPDATES consecutive updates. With
+    pz per beam >= ``min_fit``) at ``explained_updates`` consecutive updates. With
     ``stop`` the belief freezes once decided, as in the paper.
     """
 
-    def __init__(self, n_maps: int, threshold: float, min_fit: float, stop: bool) -> None:
+    def __init__(
+        self,
+        n_maps: int,
+        threshold: float,
+        min_fit: float,
+        stop: bool,
+        explained_updates: int = EXPLAINED_UPDATES,
+    ) -> None:
         self.belief = MapBelief(n_maps)
         self.threshold = threshold
         self.min_fit = min_fit
         self.stop = stop
+        self.explained_updates = explained_updates
         self.updates = 0
         self.decided_at: int | None = None
         self._leader = -1
@@ -118,7 +126,7 @@ class BeliefTracker:
         if (
             self.decided_at is None
             and probs[best] >= self.threshold
-            and self._explained >= EXPLAINED_UPDATES
+            and self._explained >= self.explained_updates
         ):
             self.decided_at = self.updates
         return probs

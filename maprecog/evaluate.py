@@ -74,6 +74,7 @@ class Evaluation:
     variants: list[str]
     runs: list[VariantRun]
     params: RunParams
+    results: dict[str, Recognition] | None = None  # per log, when asked for (keep_results)
 
     def runs_of(self, likelihood: str) -> list[VariantRun]:
         return [r for r in self.runs if r.likelihood == likelihood]
@@ -188,6 +189,7 @@ def _run_log(
     run_params: RunParams,
     replay_params: RunParams,
     scan_format: str | None,
+    keep_result: bool = False,
 ):
     """One log, all variants; errors come back as text (exceptions lose their fields)."""
     from maprecog.io.registry import open_scans
@@ -200,10 +202,11 @@ def _run_log(
         return f"{err.filename or log}: {err.strerror or err}"
     if result.warnings:
         return f"{log}: {result.warnings[0]}"
-    return [
+    runs = [
         dataclasses.replace(replay(result, v, replay_params), log=log, truth=truth)
         for v in variants
     ]
+    return runs, (result if keep_result else None)
 
 
 def evaluate(
@@ -215,10 +218,13 @@ def evaluate(
     workers: int = 0,
     scan_format: str | None = None,
     on_log_done: Callable[[str], None] | None = None,
+    keep_results: bool = False,
 ) -> Evaluation:
     """Run every log against all maps (``workers`` processes, 0: one per core).
 
     A bad log stops the evaluation with its one-line error (MaprecogError).
+    ``keep_results`` keeps each log's full run (every update of every map), for
+    replaying it under another decision rule with :func:`replay`.
     """
     from maprecog.io.mapserver import read_maps
 
@@ -233,11 +239,19 @@ def evaluate(
         params, threads=1, belief=dataclasses.replace(params.belief, stop=False)
     )
     jobs = [
-        (log, infer_truth(log, names, overrides), list(variants), run_params, params, scan_format)
+        (
+            log,
+            infer_truth(log, names, overrides),
+            list(variants),
+            run_params,
+            params,
+            scan_format,
+            keep_results,
+        )
         for log in logs
     ]
     count = min(workers if workers > 0 else (os.cpu_count() or 1), len(jobs))
-    outcomes: dict[str, list[VariantRun] | str] = {}
+    outcomes: dict[str, tuple] = {}
     if count <= 1:
         _init_worker(list(map_paths))
         for job in jobs:
@@ -256,13 +270,17 @@ def evaluate(
                 outcomes[futures[future]] = _checked(future.result())
                 if on_log_done is not None:
                     on_log_done(futures[future])
-    runs = [run for log in logs for run in outcomes[log]]
     return Evaluation(
-        maps=names, logs=list(logs), variants=list(variants), runs=runs, params=params
+        maps=names,
+        logs=list(logs),
+        variants=list(variants),
+        runs=[run for log in logs for run in outcomes[log][0]],
+        params=params,
+        results={log: outcomes[log][1] for log in logs} if keep_results else None,
     )
 
 
-def _checked(outcome: list[VariantRun] | str) -> list[VariantRun]:
+def _checked(outcome: tuple | str) -> tuple:
     if isinstance(outcome, str):
         raise MaprecogError(outcome)
     return outcome

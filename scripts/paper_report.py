@@ -12,18 +12,17 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import statistics
 import sys
 import time
 from pathlib import Path
 
 from maprecog.config import LIKELIHOODS, BeliefParams, RunParams
-from maprecog.evaluate import Evaluation, evaluate, find_logs
+from maprecog.evaluate import Evaluation, evaluate, find_logs, replay
 from maprecog.io.atomic import atomic_write
 from maprecog.io.mapserver import read_map, read_maps
 from maprecog.io.registry import open_scans
 from maprecog.plots import plot_beliefs
-from maprecog.recognise import cloud_at
+from maprecog.recognise import Recogniser, cloud_at
 from maprecog.render import render_cloud
 from maprecog.report import evaluation_tables
 
@@ -99,18 +98,29 @@ def ablation(ev: Evaluation, label: str = "") -> list[list]:
 ABLATION_HEADER = ["likelihood", "top-1 right", "median steps", "wrong decisions", "undecided"]
 
 
-def covariance_bias(ev: Evaluation, log: str) -> list[str]:
-    """||Sigma|| and f of every map at the first update of one log, against the free area."""
-    from maprecog.recognise import recognise
-
-    grids = read_maps([str(REPO / "maps")])
-    params = dataclasses.replace(ev.params, belief=BeliefParams(stop=False))
-    first = recognise(grids, open_scans(log), params).history[0]
+def covariance_bias(params: RunParams, maps: Path, log: Path) -> list[str]:
+    """||Sigma|| and f of every map after updates 1 and 3 of one log, beside its free area."""
+    grids = read_maps([str(maps)])
+    run = dataclasses.replace(params, belief=BeliefParams(stop=False))
+    recogniser = Recogniser(grids, run)
+    steps = []
+    try:
+        for scan in open_scans(log):
+            record = recogniser.feed(scan)
+            if record is not None:
+                steps.append(record)
+            if len(steps) == 3:
+                break
+    finally:
+        recogniser.close()
     rows = []
     for g in sorted(grids, key=lambda g: g.free_area):
-        m = first.maps[g.name]
-        rows.append([g.name, f"{g.free_area:.1f}", f"{m.cov_norm:.2f}", f"{m.f:.3f}"])
-    return _table(["map", "free area (m²)", "‖Σ‖ at update 1", "f at update 1"], rows)
+        one, three = steps[0].maps[g.name], steps[2].maps[g.name]
+        rows.append(
+            [g.name, f"{g.free_area:.0f}", f"{one.cov_norm:.0f}", f"{one.f:.3f}", f"{three.f:.3f}"]
+        )
+    header = ["map", "free area (m²)", "‖Σ‖ at update 1", "f at update 1", "f at update 3"]
+    return _table(header, rows)
 
 
 def belief_figures(ev: Evaluation, runs_wanted: list[tuple[str, str]], tag: str) -> list[str]:
@@ -138,21 +148,21 @@ def _short(log: str) -> str:
     return f"{p.parent.name}-{p.stem}"
 
 
-def cloud_figures(params: RunParams, env: str, other: str, step: int) -> list[str]:
+def cloud_figures(params: RunParams, env: str, other: str, steps: list[int]) -> list[str]:
+    """The log of ``env`` on its own map and on ``other``, at the given filter updates."""
     names = []
     log = REPO / "scans" / f"{env}.csv"
     for map_name in (env, other):
         grid = read_map(REPO / "maps" / f"{map_name}.yaml")
-        for k in (1, step):
+        for k in steps:
             snap = cloud_at(grid, open_scans(log), k, params)
-            name = f"cloud-{env}-log-on-{map_name}-step{k}.png"
-            truth = snap.truth if map_name == env else None
+            name = f"cloud-{env}-log-on-{map_name}-update{k}.png"
             render_cloud(
                 grid,
                 snap.particles,
                 FIGURES / name,
                 pose=(snap.pose["x"], snap.pose["y"], snap.pose["theta"]),
-                truth=truth,
+                truth=snap.truth if map_name == env else None,
                 title=f"{env} log on map {map_name}, update {k}, {len(snap.particles)} particles",
             )
             names.append(name)
@@ -170,149 +180,199 @@ def main() -> int:
         print(f"error: {radish}: Radish data not found (use --radish)", file=sys.stderr)
         return 2
     FIGURES.mkdir(parents=True, exist_ok=True)
+    for old in FIGURES.glob("*.png"):
+        old.unlink()
     started = time.time()
     params = RunParams(seed=a.seed)
     paper_rule = dataclasses.replace(params, belief=BeliefParams(min_fit=PAPER_RULE_MIN_FIT))
-    liks = list(LIKELIHOODS)
 
-    def run(maps, scans, p):
-        return evaluate([str(maps)], find_logs([scans], [".csv"]), p, liks, workers=a.workers)
+    def both(maps: Path, scans) -> tuple[Evaluation, Evaluation]:
+        logs = find_logs(scans, [".csv"])
+        print(f"evaluating {len(logs)} logs against {maps}", file=sys.stderr)
+        ours = evaluate(
+            [str(maps)], logs, params, list(LIKELIHOODS), workers=a.workers, keep_results=True
+        )
+        return ours, under_rule(ours, paper_rule)
 
-    bundled = run(REPO / "maps", REPO / "scans", params)
-    bundled_paper = run(REPO / "maps", REPO / "scans", paper_rule)
-    rooms = {}
+    sets = {"bundled": both(REPO / "maps", [REPO / "scans"])}
     for b in ("intel", "freiburg-079"):
         base = radish / b / "rooms"
-        rooms[b] = (
-            run(base / "maps", base / "segments", params),
-            run(base / "maps", base / "segments", paper_rule),
-        )
-    study_steps = next(r.steps for r in bundled.runs_of("evidence") if r.truth == "study") or 3
-    clouds = cloud_figures(params, "study", "bedroom", study_steps)
-    beliefs = belief_figures(
+        sets[f"{b} rooms"] = both(base / "maps", [base / "segments"])
+    sets["buildings"] = both(radish, sorted(radish.glob("*/segments")))
+    bundled = sets["bundled"][0]
+    decided = next(r.steps for r in bundled.runs_of("evidence") if r.truth == "study") or 3
+    clouds = cloud_figures(params, "study", "bedroom", [1, decided, decided + 10])
+    figures = belief_figures(
         bundled,
-        [
-            (e, lik)
-            for e in ("dining_room", "study", "obstacle_world")
-            for lik in ("full", "evidence")
-        ],
+        [(e, lik) for e in ("study", "dining_room") for lik in ("full", "evidence")],
         "bundled",
     )
-    f079 = rooms["freiburg-079"][0]
-    worst = [r for r in f079.runs_of("evidence") if not r.correct][:1] or f079.runs_of("evidence")[
-        :1
-    ]
-    room_figs = belief_figures(f079, [(_short(worst[0].log), "evidence")], "rooms")
+    f079 = sets["freiburg-079 rooms"][0]
+    missed = [r for r in f079.runs_of("evidence") if not r.correct] or f079.runs_of("evidence")
+    figures += belief_figures(f079, [(_short(missed[0].log), "evidence")], "rooms")
+    bias = covariance_bias(params, radish, radish / "intel" / "segments" / "intel" / "0.csv")
     elapsed = time.time() - started
-    text = render_report(bundled, bundled_paper, rooms, clouds, beliefs, room_figs, a, elapsed)
+    text = render_report(sets, clouds, figures, bias, a, elapsed)
     with atomic_write(DOCS / "paper-reproduction.md", "w", encoding="utf-8") as handle:
         handle.write(text)
-    print(
-        f"wrote {DOCS / 'paper-reproduction.md'} and {len(clouds) + len(beliefs) + len(room_figs)}"
-        f" figures in {elapsed:.0f} s"
-    )
+    print(f"wrote docs/paper-reproduction.md and {len(clouds) + len(figures)} figures")
     return 0
 
 
-def render_report(bundled, bundled_paper, rooms, clouds, beliefs, room_figs, a, elapsed) -> str:
-    ev = bundled.summary("evidence")
-    full = bundled.summary("full")
+def under_rule(ours: Evaluation, params: RunParams) -> Evaluation:
+    """The same filter updates judged by another decision rule."""
+    runs = [
+        dataclasses.replace(
+            replay(ours.results[r.log], r.likelihood, params), log=r.log, truth=r.truth
+        )
+        for r in ours.runs
+    ]
+    return dataclasses.replace(ours, runs=runs, params=params, results=None)
+
+
+def render_report(sets, clouds, figures, bias, a, elapsed) -> str:
+    bundled, bundled_paper = sets["bundled"]
     lines = [
         '# Reproducing "Online Map Recognition using Bayesian Updates"',
         "",
-        "Generated by `make report` (`python scripts/paper_report.py`, seed "
-        f"{a.seed}, default parameters, {elapsed:.0f} s on this machine); do not edit by hand.",
-        "Every number below is measured by `maprecog evaluate --likelihood all`; each",
-        "likelihood is replayed on the same filter updates, so the variants differ only",
-        "in the belief. Commands to get any table yourself:",
+        f"Generated by `make report` (`python scripts/paper_report.py`, seed {a.seed}, default",
+        f"parameters, {elapsed / 60:.0f} min on a 2-core machine); do not edit by hand. Every",
+        "number below is measured by `maprecog evaluate --likelihood all`, which replays each",
+        "likelihood on the same filter updates, so the variants differ only in the belief. To",
+        "get any of the tables yourself:",
         "",
         "```",
         "maprecog evaluate --maps maps --scans scans --likelihood all",
         "maprecog evaluate --maps ../shared/datasets/radish/intel/rooms/maps \\",
         "    --scans ../shared/datasets/radish/intel/rooms/segments --likelihood all",
+        "maprecog evaluate --maps ../shared/datasets/radish \\",
+        "    --scans ../shared/datasets/radish/*/segments --likelihood all",
         "```",
+        "",
+        "The likelihoods: `full` = 1 / (f ‖Σ‖) is the paper's equation 2, `covariance` =",
+        "1 / ‖Σ‖ and `invalid` = 1 / f its two ablations, `evidence` maprecog's default, the",
+        "filter's own marginal likelihood of the scan p(z_t | z_1:t-1, map).",
         "",
         "## The bundled environments (the paper's six)",
         "",
-        "Table I: the rank of every map (rows) on each environment's log (columns),",
-        "with our default likelihood `evidence`; the paper reports every environment",
-        "ranked first on its own map.",
+        "Table I: the rank of every map (rows) on each environment's log (columns). The",
+        "paper has every environment ranked first on its own map.",
         "",
-        *table_one(bundled, "evidence"),
-        "",
-        "The same table with the paper's likelihood `full` = 1 / (f ‖Σ‖):",
+        "With the paper's likelihood `full`:",
         "",
         *table_one(bundled, "full"),
         "",
+        "With `evidence`:",
+        "",
+        *table_one(bundled, "evidence"),
+        "",
         "Table II: filter updates until the own map's belief reached 0.95 (`-`: never",
-        "reached; `wrong`: another map reached it first). The paper's row is its Table II.",
+        "reached; `wrong`: another map reached it first). The first row is the paper's",
+        "Table II.",
         "",
-        *table_two(bundled, ["evidence", "full", "covariance", "invalid"], PAPER_STEPS),
+        *table_two(bundled, list(LIKELIHOODS), PAPER_STEPS),
         "",
-        "### The ablation",
+        "## The ablation, on every data set",
         "",
-        "Rows marked *paper rule* decide on the belief threshold alone (`--min-fit "
-        f"{PAPER_RULE_MIN_FIT:g}`); the others use maprecog's rule, which also asks the",
-        'leading map to explain the scan at two consecutive updates (README, "Deciding").',
-        "",
-        *_table(ABLATION_HEADER, ablation(bundled) + ablation(bundled_paper, "paper rule: ")),
+        "*maprecog rule*: the run decides when the leading map's belief reaches 0.95 and",
+        "that map has explained the scan (mean log beam likelihood per beam >= log 0.4)",
+        "at two consecutive updates. *paper rule*: the belief threshold alone",
+        f"(`--min-fit {PAPER_RULE_MIN_FIT:g}`; the leader must still lead at two consecutive",
+        "updates, so no run decides at update 1).",
         "",
     ]
-    for b, (evb, evp) in rooms.items():
+    for label, (ours, paper) in sets.items():
         lines += [
-            f"## Room level: {b}",
+            f"### {label}: {len(ours.logs)} logs against {len(ours.maps)} maps",
             "",
-            f"{len(evb.logs)} windows against the {len(evb.maps)} room maps of {b}.",
+            *_table(
+                ["rule"] + ABLATION_HEADER,
+                [["maprecog"] + r for r in ablation(ours)]
+                + [["paper"] + r for r in ablation(paper)],
+            ),
             "",
-            *_table(ABLATION_HEADER, ablation(evb) + ablation(evp, "paper rule: ")),
+        ]
+    lines += ["## The room level in detail", ""]
+    for label in ("intel rooms", "freiburg-079 rooms"):
+        ours = sets[label][0]
+        lines += [
+            f"### {label}",
             "",
             "Table I (`evidence`, mean rank over each room's windows):",
             "",
-            *table_one(evb, "evidence"),
+            *table_one(ours, "evidence"),
             "",
-            "Table II (median updates to the threshold, windows decided right / windows):",
+            "Table II (median updates to the threshold; windows decided right / windows):",
             "",
-            *table_two(evb, ["evidence", "full"], None),
+            *table_two(ours, ["evidence", "full"], None),
             "",
         ]
     lines += [
-        "## Why the paper's likelihood behaves as it does",
+        "## Why the paper's likelihood favours small maps",
         "",
-        "From a uniform start the covariance of a map's cloud grows with the map's free",
-        "area, and the fraction f of particles off free cells is near 0 everywhere",
-        "(particles are drawn on free cells). At the first update of the study log:",
+        "From a uniform start a cloud's covariance grows with the extent of the map's free",
+        "space, and f starts at 0 on every map (particles are drawn on free cells) and only",
+        "grows as the motion carries particles into walls. The eight building maps after",
+        "the first updates of the intel window `intel/segments/intel/0.csv`:",
         "",
-        *covariance_bias(bundled, str(REPO / "scans" / "study.csv")),
+        *bias,
         "",
-        "So 1/‖Σ‖ starts by favouring the smallest map whatever the scan says, and 1/f",
-        "carries no information until the clouds have moved. The evidence (the filter's",
-        "own p(z_t | z_1:t-1, map), with the beam model) is normalised over the measured",
-        "ranges, so a map earns belief only by predicting the scans.",
+        "1/‖Σ‖ at the first update ranks the maps by their size, not by the scan, and",
+        "1/f says nothing at the first update. The evidence needs neither: a map earns",
+        "belief only by predicting the ranges it measures.",
         "",
         "## Figures",
         "",
-        "Belief of every map against the filter update (the paper's figures 4, 7, 8):",
+        "The belief of every map against the filter update (the paper's figures 4, 7, 8):",
         "",
-        *[f"![{n}](figures/{n})" for n in beliefs + room_figs],
+        *[f"![{n}](figures/{n})" for n in figures],
         "",
-        "Particle clouds of the study log on its own map and on the bedroom map, at the",
-        "uniform start and at the update where the run decided (the paper's figures 3, 6);",
-        "the green arrow is the ground truth, the blue one the filter's pose estimate:",
+        "The study log's particle cloud on its own map (with the ground truth in green,",
+        "the pose estimate in blue) and on the bedroom map, at the uniform start, at the",
+        "update where the run decided, and ten updates later (the paper's figures 3, 6):",
         "",
         *[f"![{n}](figures/{n})" for n in clouds],
         "",
         "## Where this reproduction differs, and why",
         "",
-        DISCUSSION.format(
-            ev_right=ev.correct,
-            full_right=full.correct,
-            n=ev.with_truth,
-            ev_median=_fmt(ev.median_steps),
-            full_median=_fmt(full.median_steps),
-            paper_median=_fmt(float(statistics.median(PAPER_STEPS.values()))),
-        ),
+        *discussion(sets),
     ]
     return "\n".join(lines) + "\n"
+
+
+def _counts(ev: Evaluation, lik: str) -> str:
+    s = ev.summary(lik)
+    return f"{s.correct}/{s.with_truth} right, {s.wrong_decisions} decided wrong"
+
+
+def discussion(sets) -> list[str]:
+    """The comparison claims, each computed from the tables above."""
+    out = [DISCUSSION]
+    better = []
+    for label, (_, paper) in sets.items():
+        full = paper.summary("full")
+        parts = [paper.summary(v) for v in ("covariance", "invalid")]
+        wins = all(full.correct >= p.correct for p in parts)
+        better.append(wins)
+        out.append(
+            f"- {label}, paper rule: `full` {_counts(paper, 'full')}; `covariance` "
+            f"{_counts(paper, 'covariance')}; `invalid` {_counts(paper, 'invalid')}; "
+            f"`evidence` {_counts(paper, 'evidence')}."
+        )
+    out += [
+        "",
+        f"So the product of both factors ranks at least as many logs right as each factor "
+        f"alone on {sum(better)} of the {len(better)} data sets (paper rule, top-1). Under the",
+        "paper's rule every paper likelihood also decides wrong on some data set; "
+        "`evidence` with maprecog's rule:",
+        "",
+    ]
+    for label, (ours, _) in sets.items():
+        out.append(
+            f"- {label}: {_counts(ours, 'evidence')}, {ours.summary('evidence').undecided}"
+            " undecided."
+        )
+    return out
 
 
 DISCUSSION = """\
@@ -321,24 +381,19 @@ DISCUSSION = """\
   apartment with furniture, the TurtleBot3 world and an obstacle world) and the logs
   are simulated by `maprecog simulate` (LDS-01, the 3 m x 1 m rectangle at 0.1 m/s).
   Step counts cannot match the paper's to the update; what can be compared is which
-  map wins and the order of magnitude of the steps.
-- **The paper's likelihood is not what maprecog uses by default.** On the bundled set
-  `evidence` ranks {ev_right}/{n} logs first (median {ev_median} updates), `full`
-  {full_right}/{n} (median {full_median}); the paper's Table II has a median of
-  {paper_median}. The table above shows why `full` is fragile: its covariance factor
-  starts out as a ranking by free area, and on the Radish windows (README) it
-  decides on wrong buildings, as the paper's pipeline did.
-- **Both factors of the paper's equation are needed** for `full` to work at all: in the
-  ablation `covariance` alone and `invalid` alone are each worse than `full` in top-1
-  accuracy or in undecided logs (the tables above, same filter updates). But the
-  product is still beaten by the evidence, which needs neither.
-- **The decision rule differs.** maprecog decides only when the leading map also
-  explains the scan (mean log beam likelihood per beam >= log 0.4 at two consecutive
-  updates). The *paper rule* rows show what the threshold alone gives on the same
-  updates; the extra check costs updates and avoids confident wrong decisions.
-- **AMCL differs from nav2's where nav2 fails on real data** (odometry noise 0.02,
-  particles per square metre of free space, KLD bounds; README, "Parameters"). The
-  paper ran nav2's defaults in simulation, where odometry is almost exact.
+  map wins and how many updates it takes.
+- **The filter is not nav2's with its defaults.** maprecog's AMCL keeps nav2's models
+  and parameter names, but its defaults (odometry noise 0.02, particles per square
+  metre of free space, the KLD bounds) were chosen on the Radish windows, where
+  nav2's defaults lose track (README, "Parameters").
+- **The decision rule differs.** The paper decides on the threshold alone; maprecog
+  also asks the leading map to explain the scan. The ablation tables give both rules
+  on the same filter updates.
+- **A map can be decided before its pose is.** The evidence integrates over the whole
+  cloud: the study log is decided while the cloud on the study map is still spread
+  (figures above); the pose estimate is only trustworthy once the cloud has gathered.
+
+What the measurements say about the paper's claim that both factors are needed:
 """
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from maprecog_cli.main import cli
@@ -125,3 +126,54 @@ def test_stream_cut_off_mid_row_ends_with_results_so_far(tmp_path):
     doc = json.loads(result.stdout)
     assert doc["updates"] > 0 and doc["warnings"]
     assert "Warning:" in result.stderr
+
+
+def test_run_plot_writes_a_png(tmp_path):
+    from PIL import Image
+
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "belief.png"
+    result = _run("run", "--maps", MAPS, "--scans", STUDY, "--plot", str(out))
+    assert result.exit_code == 0, result.output
+    with Image.open(out) as image:
+        assert image.format == "PNG" and image.size[0] > 400
+
+
+def test_render_draws_the_cloud_run_saw(tmp_path):
+    from PIL import Image
+
+    from maprecog.config import RunParams
+    from maprecog.io.mapserver import read_map, read_maps
+    from maprecog.io.registry import open_scans
+    from maprecog.recognise import Recogniser, cloud_at
+
+    out = tmp_path / "cloud.png"
+    study = str(REPO / "maps" / "study.yaml")
+    result = _run("render", "--map", study, "--scans", STUDY, "--step", "2", "-o", str(out))
+    assert result.exit_code == 0, result.output
+    with Image.open(out) as image:
+        assert image.format == "PNG"
+    # The study map's filter alone draws the same cloud as in a run on all six maps.
+    grid = read_map(study)
+    alone = cloud_at(grid, open_scans(STUDY), 2, RunParams(seed=5))
+    recogniser = Recogniser(read_maps([MAPS]), RunParams(seed=5))
+    try:
+        for scan in open_scans(STUDY):
+            record = recogniser.feed(scan)
+            if record is not None and record.step == 2:
+                break
+        poses, _ = recogniser.filters[recogniser.names.index("study")].cloud()
+    finally:
+        recogniser.close()
+    wx, wy, _ = grid.map_to_world(poses[:, 0], poses[:, 1], poses[:, 2])
+    np.testing.assert_array_equal(alone.particles[:, 0], wx)
+    np.testing.assert_array_equal(alone.particles[:, 1], wy)
+
+
+def test_render_past_the_end_of_the_log_is_a_one_line_error(tmp_path):
+    out = tmp_path / "cloud.png"
+    study = str(REPO / "maps" / "study.yaml")
+    result = _run("render", "--map", study, "--scans", STUDY, "--step", "100000", "-o", str(out))
+    assert result.exit_code == 2
+    assert "filter updates, fewer than step 100000" in result.output
+    assert not out.exists()

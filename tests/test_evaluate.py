@@ -153,3 +153,27 @@ def test_intel_rooms_every_window_on_its_own_room(radish):
     summary = result.summary("evidence")
     assert summary.with_truth == len(logs) == 10
     assert summary.correct == 10 and summary.wrong_decisions == 0
+
+
+def test_cli_plots_one_figure_per_log_and_likelihood(tmp_path):
+    pytest.importorskip("matplotlib")
+    study = str(REPO / "scans" / "study.csv")
+    out = CliRunner().invoke(
+        cli,
+        [
+            "evaluate",
+            "--maps",
+            MAPS,
+            "--scans",
+            study,
+            "--likelihood",
+            "all",
+            "--plots",
+            str(tmp_path / "figs"),
+        ],
+    )
+    assert out.exit_code == 0, out.output
+    names = sorted(p.name for p in (tmp_path / "figs").iterdir())
+    assert names == [
+        f"study.{v}.png" for v in sorted(["full", "covariance", "invalid", "evidence"])
+    ]

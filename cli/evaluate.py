@@ -9,7 +9,14 @@ from pathlib import Path
 
 import click
 from maprecog_cli.common import DataError, reports_errors
-from maprecog_cli.options import amcl_options, belief_options, build_run_params, progress_bar
+from maprecog_cli.options import (
+    amcl_options,
+    belief_options,
+    build_run_params,
+    format_options,
+    progress_bar,
+    reader_options,
+)
 from maprecog_cli.run import write_result
 
 from maprecog.config import LIKELIHOODS
@@ -32,13 +39,7 @@ from maprecog.config import LIKELIHOODS
     metavar="PATH",
     help="Scan log, or folder searched recursively for logs; repeatable.",
 )
-@click.option(
-    "--format",
-    "scan_format",
-    default=None,
-    metavar="NAME",
-    help="Force the scan-log format instead of guessing it from the file name.",
-)
+@format_options
 @click.option(
     "--truth",
     "truth_pairs",
@@ -86,6 +87,10 @@ def evaluate(
     map_paths,
     scan_paths,
     scan_format,
+    scan_topic,
+    odom_topic,
+    odom_frame,
+    base_frame,
     truth_pairs,
     likelihood,
     workers,
@@ -108,7 +113,7 @@ def evaluate(
     """
     from maprecog.evaluate import evaluate as run_evaluation
     from maprecog.evaluate import find_logs
-    from maprecog.io.registry import SCAN_READERS
+    from maprecog.io.registry import known_extensions
     from maprecog.report import evaluation_to_dict, format_evaluation
 
     params = build_run_params(likelihood="evidence", **options)
@@ -118,8 +123,7 @@ def evaluate(
         if not sep or not log or not name:
             raise DataError(f"--truth takes LOG=MAP, not {pair!r}")
         truth[log] = name
-    extensions = [e for fmt in SCAN_READERS.values() for e in fmt.extensions]
-    logs = find_logs(scan_paths, extensions)
+    logs = find_logs(scan_paths, known_extensions())
     variants = list(LIKELIHOODS) if likelihood == "all" else [likelihood]
     with progress_bar(progress, "logs", unit=" logs", total=len(logs)) as bar:
         result = run_evaluation(
@@ -130,6 +134,7 @@ def evaluate(
             truth=truth,
             workers=workers,
             scan_format=scan_format,
+            reader_options=reader_options(scan_topic, odom_topic, odom_frame, base_frame),
             on_log_done=lambda _log: bar.advance(),
         )
     if plot_dir is not None:

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import click
+from maprecog_cli.convert import convert
 from maprecog_cli.evaluate import evaluate
 from maprecog_cli.render import render
+from maprecog_cli.replay import replay
 from maprecog_cli.run import run
 from maprecog_cli.simulate import simulate
 
@@ -18,4 +20,6 @@ def cli() -> None:
 cli.add_command(run)
 cli.add_command(evaluate)
 cli.add_command(render)
+cli.add_command(convert)
+cli.add_command(replay)
 cli.add_command(simulate)

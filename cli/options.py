@@ -19,21 +19,57 @@ def _compose(*decorators):
     return apply
 
 
+format_options = _compose(
+    click.option(
+        "--format",
+        "scan_format",
+        type=click.Choice(["csv", "carmen", "rosbag"]),
+        default=None,
+        help="Force the scan-log format (default: from the file name, else its content).",
+    ),
+    click.option(
+        "--scan-topic",
+        default=None,
+        help="Bags: the sensor_msgs/LaserScan topic (default: the only one).",
+    ),
+    click.option(
+        "--odom-topic",
+        default=None,
+        help="Bags: the nav_msgs/Odometry topic (default: the only one, else /tf).",
+    ),
+    click.option(
+        "--odom-frame",
+        default="odom",
+        show_default=True,
+        help="Bags: odometry frame of /tf when there is no odometry topic.",
+    ),
+    click.option(
+        "--base-frame",
+        default="base_link",
+        show_default=True,
+        help="Bags: robot base frame (of /tf, and of /tf_static for the laser's mounting).",
+    ),
+)
+
 scan_options = _compose(
     click.option(
         "--scans",
         required=True,
         metavar="PATH",
-        help="Scan log (CSV v1; '-' reads stdin as it arrives).",
+        help="Scan log: CSV v1, CARMEN (.log, .log.gz) or ROS bag ('-' reads CSV from stdin).",
     ),
-    click.option(
-        "--format",
-        "scan_format",
-        default=None,
-        metavar="NAME",
-        help="Force the scan-log format instead of guessing it from the file name.",
-    ),
+    format_options,
 )
+
+
+def reader_options(scan_topic, odom_topic, odom_frame, base_frame):
+    """The readers' options from the scan options."""
+    from maprecog.io.registry import ReaderOptions
+
+    return ReaderOptions(
+        scan_topic=scan_topic, odom_topic=odom_topic, odom_frame=odom_frame, base_frame=base_frame
+    )
+
 
 amcl_options = _compose(
     click.option(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 from maprecog_cli.common import reports_errors
-from maprecog_cli.options import amcl_options, build_run_params, scan_options
+from maprecog_cli.options import amcl_options, build_run_params, reader_options, scan_options
 
 
 @click.command()
@@ -37,7 +37,19 @@ from maprecog_cli.options import amcl_options, build_run_params, scan_options
     help="Pixels per map cell (default: about 800 px on the longer side).",
 )
 @reports_errors
-def render(map_path, scans, scan_format, step, output, scale, **options) -> None:
+def render(
+    map_path,
+    scans,
+    scan_format,
+    scan_topic,
+    odom_topic,
+    odom_frame,
+    base_frame,
+    step,
+    output,
+    scale,
+    **options,
+) -> None:
     """Draw the map, the particle cloud of filter update STEP, the pose estimate
     and, when the log has it, the ground truth.
 
@@ -62,7 +74,8 @@ def render(map_path, scans, scan_format, step, output, scale, **options) -> None
         **options,
     )
     grid = read_map(map_path)
-    snap = cloud_at(grid, open_scans(scans, scan_format), step, params)
+    readers = reader_options(scan_topic, odom_topic, odom_frame, base_frame)
+    snap = cloud_at(grid, open_scans(scans, scan_format, readers), step, params)
     pose = snap.pose
     render_cloud(
         grid,

@@ -13,6 +13,7 @@ from maprecog_cli.options import (
     likelihood_option,
     output_options,
     progress_bar,
+    reader_options,
     scan_options,
 )
 
@@ -38,7 +39,21 @@ from maprecog_cli.options import (
     help="Also draw the belief of every map against the filter update into this PNG.",
 )
 @reports_errors
-def run(map_paths, scans, scan_format, as_json, jsonl, output, progress, plot, **options) -> None:
+def run(
+    map_paths,
+    scans,
+    scan_format,
+    scan_topic,
+    odom_topic,
+    odom_frame,
+    base_frame,
+    as_json,
+    jsonl,
+    output,
+    progress,
+    plot,
+    **options,
+) -> None:
     """Run AMCL on every candidate map over the scan log and rank the maps.
 
     Prints the ranking (rank, map, belief), the number of filter updates until
@@ -62,7 +77,8 @@ def run(map_paths, scans, scan_format, as_json, jsonl, output, progress, plot, *
         raise DataError("--json and --jsonl exclude each other")
     params = build_run_params(**options)
     grids = read_maps(map_paths)
-    stream = open_scans(scans, scan_format)
+    readers = reader_options(scan_topic, odom_topic, odom_frame, base_frame)
+    stream = open_scans(scans, scan_format, readers)
 
     def emit_step(record) -> None:
         dump_json({"type": "step", **step_to_dict(record)}, sys.stdout, indent=None)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import statistics
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -99,14 +99,16 @@ class Evaluation:
 
 
 def find_logs(paths: Iterable[str | os.PathLike[str]], extensions: Sequence[str]) -> list[str]:
-    """Scan logs named by ``paths``: files as given, folders searched recursively (sorted)."""
+    """Scan logs named by ``paths``: files as given, folders searched recursively (sorted).
+
+    In a folder, a file counts when its name ends with one of ``extensions``,
+    and a subfolder holding ``metadata.yaml`` is one log (a ROS 2 bag).
+    """
     logs: list[str] = []
     for path in paths:
         path = Path(path)
-        if path.is_dir():
-            found = sorted(
-                str(p) for p in path.rglob("*") if p.is_file() and p.suffix.lower() in extensions
-            )
+        if path.is_dir() and not (path / "metadata.yaml").is_file():
+            found = sorted(_logs_under(path, tuple(e.lower() for e in extensions)))
             if not found:
                 raise ScanLogError(
                     f"no scan logs ({', '.join(extensions)}) in this folder", path=path
@@ -117,6 +119,21 @@ def find_logs(paths: Iterable[str | os.PathLike[str]], extensions: Sequence[str]
         else:
             raise ScanLogError("no such file or folder", path=path)
     return logs
+
+
+def _logs_under(folder: Path, endings: tuple[str, ...]) -> Iterator[str]:
+    for entry in folder.iterdir():
+        if entry.is_dir():
+            if (entry / "metadata.yaml").is_file():
+                yield str(entry)
+            else:
+                yield from _logs_under(entry, endings)
+        elif entry.name.lower().endswith(endings) and not _inside_bag(entry):
+            yield str(entry)
+
+
+def _inside_bag(path: Path) -> bool:
+    return (path.parent / "metadata.yaml").is_file()
 
 
 def infer_truth(log: str, maps: Sequence[str], overrides: dict[str, str]) -> str | None:
@@ -189,13 +206,14 @@ def _run_log(
     run_params: RunParams,
     replay_params: RunParams,
     scan_format: str | None,
+    reader_options,
     keep_result: bool = False,
 ):
     """One log, all variants; errors come back as text (exceptions lose their fields)."""
     from maprecog.io.registry import open_scans
 
     try:
-        result = recognise(_worker_maps, open_scans(log, scan_format), run_params)
+        result = recognise(_worker_maps, open_scans(log, scan_format, reader_options), run_params)
     except MaprecogError as err:
         return str(err)
     except OSError as err:
@@ -217,6 +235,7 @@ def evaluate(
     truth: dict[str, str] | None = None,
     workers: int = 0,
     scan_format: str | None = None,
+    reader_options=None,
     on_log_done: Callable[[str], None] | None = None,
     keep_results: bool = False,
 ) -> Evaluation:
@@ -246,6 +265,7 @@ def evaluate(
             run_params,
             params,
             scan_format,
+            reader_options,
             keep_results,
         )
         for log in logs

@@ -8,6 +8,7 @@ the clouds to the belief until one map passes the threshold.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import zlib
@@ -37,7 +38,7 @@ class MapStep:
     log_likelihood: float
     log_evidence: float
     fit: float  # best mean log pz per beam among the evidence draws (beam model)
-    bins: int  # histogram bins the cloud occupies
+    bins: int | None  # histogram bins the cloud occupies (None: not known, replayed runs)
 
 
 @dataclass(frozen=True)
@@ -120,6 +121,10 @@ class Recogniser:
 
     def _start(self, scan: Scan) -> None:
         self.geometry = scan.geometry
+        if scan.geometry.laser_pose is not None:
+            # The source recorded where the laser sits (a bag's /tf_static): that wins.
+            amcl = self.params.amcl.replace(laser_pose=tuple(scan.geometry.laser_pose))
+            self.params = dataclasses.replace(self.params, amcl=amcl)
         _, range_max = model_range_limits(self.params.amcl, scan.geometry)
         seeds = [map_seed(self.params.seed, name) for name in self.names]
         self.filters = list(

@@ -102,7 +102,7 @@ def format_text(result: Recognition) -> str:
             f"(no belief reached {result.params.belief.threshold})"
         )
     lines.append("")
-    lines.append(f"{verdict} ({result.scans} scans read)")
+    lines.append(f"{verdict} ({result.scans} scans read)" if result.scans else verdict)
     if result.pose is not None:
         p = result.pose
         cov = p["covariance"]

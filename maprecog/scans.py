@@ -13,13 +13,19 @@ import numpy as np
 
 @dataclass(frozen=True)
 class ScanGeometry:
-    """Laser geometry: beam i has bearing ``angle_min + i * angle_increment`` (rad, CCW)."""
+    """Laser geometry: beam i has bearing ``angle_min + i * angle_increment`` (rad, CCW).
+
+    ``laser_pose`` is the laser's mounting pose (x, y, yaw) on the base when the
+    source records it (a bag's /tf_static); None leaves it to the parameters
+    (``--laser-pose``, default: at the base origin facing forward).
+    """
 
     angle_min: float
     angle_increment: float
     range_min: float
     range_max: float
     n_beams: int
+    laser_pose: tuple[float, float, float] | None = None
 
     def bearings(self) -> np.ndarray:
         return self.angle_min + self.angle_increment * np.arange(self.n_beams, dtype=np.float64)

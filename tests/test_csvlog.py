@@ -407,11 +407,28 @@ def test_open_scans_chooses_the_reader(tmp_path, monkeypatch):
 
     txt_path = tmp_path / "log.txt"
     txt_path.write_text(text)
-    with pytest.raises(ScanLogError, match=r"extension '.txt'; known formats: csv \(.csv\)"):
-        open_scans(txt_path)
+    assert len(list(open_scans(txt_path))) == 2  # recognised by its header
     assert len(list(open_scans(txt_path, format="csv"))) == 2
-    with pytest.raises(ScanLogError, match="unknown scan log format 'bag'; known formats: csv"):
-        open_scans(csv_path, format="bag")
+    other = tmp_path / "notes.txt"
+    other.write_text("shopping list\nmilk\n")
+    with pytest.raises(ScanLogError, match="cannot tell the scan log format"):
+        open_scans(other)
+    with pytest.raises(ScanLogError, match="unknown scan log format 'kml'; known formats: csv"):
+        open_scans(csv_path, format="kml")
+
+
+def test_laser_pose_columns_round_trip(tmp_path):
+    geometry = ScanGeometry(-1.0, 0.5, 0.1, 10.0, 5, laser_pose=(0.2, -0.05, 0.1))
+    scans = [
+        Scan(float(k), (0.1 * k, 0.0, 0.0), geometry, np.full(5, 2.0 + k), line=k + 3)
+        for k in range(3)
+    ]
+    path = tmp_path / "mounted.csv"
+    write_csv_log(path, scans)
+    assert "laser_x,laser_y,laser_theta" in path.read_text()
+    back = list(read_csv_log(path))
+    assert [b.geometry for b in back] == [geometry] * 3
+    assert [b.geometry.laser_pose for b in back] == [(0.2, -0.05, 0.1)] * 3
 
 
 # --- real data ---------------------------------------------------------------------------------

@@ -25,6 +25,9 @@ POSE_COLUMNS = ("stamp", "odom_x", "odom_y", "odom_theta")
 GEOMETRY_COLUMNS = ("angle_min", "angle_increment", "range_min", "range_max")
 REQUIRED_COLUMNS = POSE_COLUMNS + GEOMETRY_COLUMNS
 GT_COLUMNS = ("gt_x", "gt_y", "gt_theta")
+# maprecog's extension of v1 (other readers ignore unknown columns): the laser's
+# mounting pose on the base, written by ``convert`` when the source recorded it.
+LASER_COLUMNS = ("laser_x", "laser_y", "laser_theta")
 STDIN_NAME = "<stdin>"
 
 _RANGE_COLUMN = re.compile(r"r(\d+)")
@@ -36,8 +39,11 @@ class TruncatedRowError(ScanLogError):
     """The last line of the input is a row cut short (no newline, too few fields)."""
 
 
-def read_csv_log(source: ScanSource) -> Iterator[Scan]:
+def read_csv_log(source: ScanSource, options=None) -> Iterator[Scan]:
     """Yield the scans of a CSV v1 log from a path or an open (text or binary) handle.
+
+    ``options`` (the registry's ReaderOptions) is accepted for a uniform reader
+    signature; CSV needs none.
 
     A handle is read line by line and never closed here; a path is opened and
     closed by the iterator. Errors are raised while iterating.
@@ -147,14 +153,8 @@ class _Layout:
                 path=name,
                 line=line,
             )
-        gt_present = [column for column in GT_COLUMNS if column in seen]
-        if gt_present and len(gt_present) != len(GT_COLUMNS):
-            raise ScanLogError(
-                f"header has {', '.join(gt_present)} but not all of {', '.join(GT_COLUMNS)}; "
-                "give all three ground-truth columns or none",
-                path=name,
-                line=line,
-            )
+        gt_present = _all_or_none(GT_COLUMNS, seen, "ground-truth", name, line)
+        laser_present = _all_or_none(LASER_COLUMNS, seen, "laser-pose", name, line)
 
         beams: dict[int, int] = {}
         for index, column in enumerate(names):
@@ -184,12 +184,26 @@ class _Layout:
 
         self.n_fields = len(names)
         self.scalar_columns = REQUIRED_COLUMNS + (GT_COLUMNS if gt_present else ())
+        self.scalar_columns += LASER_COLUMNS if laser_present else ()
         self.scalar_index = [names.index(column) for column in self.scalar_columns]
-        self.has_gt = bool(gt_present)
+        self.has_gt = gt_present
+        self.has_laser_pose = laser_present
         self.range_index = [beams[beam] for beam in range(len(beams))]
         first = self.range_index[0]
         contiguous = self.range_index == list(range(first, first + len(beams)))
         self.range_slice = slice(first, first + len(beams)) if contiguous else None
+
+
+def _all_or_none(columns: tuple[str, ...], seen: set[str], what: str, name: str, line: int):
+    present = [column for column in columns if column in seen]
+    if present and len(present) != len(columns):
+        raise ScanLogError(
+            f"header has {', '.join(present)} but not all of {', '.join(columns)}; "
+            f"give all three {what} columns or none",
+            path=name,
+            line=line,
+        )
+    return bool(present)
 
 
 def _parse(lines: Iterator[tuple[int, str]], name: str) -> Iterator[Scan]:
@@ -230,15 +244,17 @@ def _parse(lines: Iterator[tuple[int, str]], name: str) -> Iterator[Scan]:
                 column="stamp",
             )
         previous_stamp = stamp
+        laser_pose = tuple(values[-3:]) if layout.has_laser_pose else None
         if geometry is None:
-            geometry = _first_geometry(values, len(layout.range_index), name, number)
+            geometry = _first_geometry(values, len(layout.range_index), laser_pose, name, number)
         elif (
             values[4] != geometry.angle_min
             or values[5] != geometry.angle_increment
             or values[6] != geometry.range_min
             or values[7] != geometry.range_max
+            or laser_pose != geometry.laser_pose
         ):
-            raise _geometry_change(values, geometry, name, number)
+            raise _geometry_change(values, laser_pose, geometry, name, number)
         yield Scan(
             stamp=stamp,
             odom=(values[1], values[2], values[3]),
@@ -307,7 +323,9 @@ def _ranges(fields: list[str], layout: _Layout, name: str, number: int) -> np.nd
     return ranges
 
 
-def _first_geometry(values: list[float], n_beams: int, name: str, number: int) -> ScanGeometry:
+def _first_geometry(
+    values: list[float], n_beams: int, laser_pose, name: str, number: int
+) -> ScanGeometry:
     range_min, range_max = values[6], values[7]
     if not 0.0 <= range_min < range_max:
         raise ScanLogError(
@@ -322,11 +340,12 @@ def _first_geometry(values: list[float], n_beams: int, name: str, number: int) -
         range_min=range_min,
         range_max=range_max,
         n_beams=n_beams,
+        laser_pose=laser_pose,
     )
 
 
 def _geometry_change(
-    values: list[float], geometry: ScanGeometry, name: str, number: int
+    values: list[float], laser_pose, geometry: ScanGeometry, name: str, number: int
 ) -> ScanLogError:
     for offset, column in enumerate(GEOMETRY_COLUMNS, start=4):
         before = getattr(geometry, column)
@@ -338,6 +357,13 @@ def _geometry_change(
                 line=number,
                 column=column,
             )
+    if laser_pose != geometry.laser_pose:
+        return ScanLogError(
+            f"laser pose changed from {geometry.laser_pose!r} to {laser_pose!r}; one log must "
+            "keep one laser mounting",
+            path=name,
+            line=number,
+        )
     raise AssertionError("called without a geometry change")
 
 
@@ -354,6 +380,7 @@ def _write(handle: IO[str], scans: Iterable[Scan], comments: Iterable[str], name
         if first is None:
             first = scan
             columns = list(REQUIRED_COLUMNS) + (list(GT_COLUMNS) if scan.gt is not None else [])
+            columns += list(LASER_COLUMNS) if scan.geometry.laser_pose is not None else []
             columns += [f"r{beam}" for beam in range(scan.geometry.n_beams)]
             handle.write(",".join(columns) + "\n")
             previous_stamp = scan.stamp
@@ -364,6 +391,8 @@ def _write(handle: IO[str], scans: Iterable[Scan], comments: Iterable[str], name
         scalars += [geometry.range_min, geometry.range_max]
         if scan.gt is not None:
             scalars += list(scan.gt)
+        if geometry.laser_pose is not None:
+            scalars += list(geometry.laser_pose)
         ranges = np.asarray(scan.ranges, dtype=np.float64).tolist()
         handle.write(",".join(map(repr, [float(value) for value in scalars] + ranges)) + "\n")
     if first is None:
@@ -387,7 +416,8 @@ def _check_writable(scan: Scan, first: Scan, previous_stamp: float, count: int, 
     if scan.stamp < previous_stamp:
         raise ScanLogError(f"{where} is earlier than the scan before it", path=name)
     geometry = scan.geometry
-    scalars = [scan.stamp, *scan.odom, *(scan.gt or ()), geometry.angle_min]
+    scalars = [scan.stamp, *scan.odom, *(scan.gt or ()), *(geometry.laser_pose or ())]
+    scalars += [geometry.angle_min]
     scalars += [geometry.angle_increment, geometry.range_min, geometry.range_max]
     if not all(math.isfinite(value) for value in scalars):
         raise ScanLogError(f"{where} has a non-finite stamp, odom, geometry or gt value", path=name)

@@ -1,0 +1,117 @@
+"""``maprecog replay``: the map belief from AMCL runs recorded elsewhere."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+from maprecog_cli.common import DataError, reports_errors
+from maprecog_cli.run import write_result
+
+from maprecog.config import COV_NORMS
+
+
+@click.command()
+@click.option(
+    "--maps",
+    "map_paths",
+    multiple=True,
+    required=True,
+    metavar="PATH",
+    help="Folder of map_server YAML maps or a YAML file; repeatable.",
+)
+@click.argument("runs", nargs=-1, required=True, metavar="RUN...")
+@click.option(
+    "--likelihood",
+    type=click.Choice(["full", "covariance", "invalid"]),
+    default="full",
+    show_default=True,
+    help="The paper's likelihood 1/(f ||Sigma||) or one of its ablations.",
+)
+@click.option(
+    "--cov-norm",
+    type=click.Choice(COV_NORMS),
+    default="diag",
+    show_default=True,
+    help="Norm of the x, y, yaw covariance.",
+)
+@click.option(
+    "--threshold",
+    type=click.FloatRange(0.5, 1.0, min_open=True),
+    default=0.95,
+    show_default=True,
+    help="Belief at which the run decides.",
+)
+@click.option("--no-stop", is_flag=True, help="Keep updating the belief after deciding.")
+@click.option(
+    "--particle-topic",
+    default=None,
+    help="Bags: nav2_msgs/ParticleCloud or geometry_msgs/PoseArray topic (default: the only one).",
+)
+@click.option(
+    "--pose-topic",
+    default="/amcl_pose",
+    show_default=True,
+    help="Bags: the geometry_msgs/PoseWithCovarianceStamped topic.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON document (as `run`).")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Write the result to this file (atomically) instead of stdout.",
+)
+@reports_errors
+def replay(
+    map_paths,
+    runs,
+    likelihood,
+    cov_norm,
+    threshold,
+    no_stop,
+    particle_topic,
+    pose_topic,
+    as_json,
+    output,
+) -> None:
+    """Compute the map belief from recorded AMCL runs, one RUN per candidate map.
+
+    A RUN is a folder in the paper's authors' layout (particles_<k>.csv,
+    covariance_<k>.csv, pose_<k>.csv) or a ROS bag with the particle cloud and
+    /amcl_pose; it is named after its map (the folder's or bag's name), or
+    given as MAP=PATH. Updates are aligned by their number k.
+
+    Example:
+
+        maprecog replay --maps maps/ runs/bedroom runs/study garage=runs/g.bag
+    """
+    from maprecog.config import BeliefParams
+    from maprecog.io.mapserver import read_maps
+    from maprecog.replay import read_recorded_run, replay_recorded
+    from maprecog.report import format_text, result_to_dict
+
+    grids = read_maps(map_paths)
+    names = [g.name for g in grids]
+    recorded = {}
+    for item in runs:
+        name, sep, path = item.partition("=")
+        if not sep:
+            path = item
+            stem = Path(item.rstrip("/"))
+            name = stem.name.split(".")[0]
+        if name not in names:
+            raise DataError(
+                f"{item}: no map named {name!r} (maps: {', '.join(names)}); give it as MAP=PATH"
+            )
+        if name in recorded:
+            raise DataError(f"{item}: a second run for map {name!r}")
+        recorded[name] = read_recorded_run(path, particle_topic, pose_topic)
+    belief = BeliefParams(
+        likelihood=likelihood, cov_norm=cov_norm, threshold=threshold, stop=not no_stop
+    )
+    result = replay_recorded(grids, recorded, belief)
+    for warning in result.warnings:
+        click.echo(f"Warning: {warning}", err=True)
+    doc = result_to_dict(result) if as_json else None
+    write_result(output, None if as_json else format_text(result) + "\n", doc)

@@ -8,6 +8,7 @@ no-return handling, endpoints in the base frame).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -28,7 +29,8 @@ def _next_power_of_two(n: int) -> int:
 
 
 def model_range_limits(params: AmclParams, geometry: ScanGeometry) -> tuple[float, float]:
-    """(range_min, range_max) the sensor model uses, as nav2 derives them."""
+    """(range_min, range_max) the sensor model uses, as nav2 derives them (float32 limits)."""
+    geometry = _as_float32(geometry)
     range_min = max(geometry.range_min, params.laser_min_range)
     range_max = params.laser_max_range if params.laser_max_range > 0 else geometry.range_max
     return range_min, range_max
@@ -38,6 +40,19 @@ def selected_beams(n_beams: int, max_beams: int) -> np.ndarray:
     """Indices nav2 uses: every ``(n - 1) // (max_beams - 1)``-th beam, from beam 0."""
     step = max((n_beams - 1) // (max_beams - 1), 1)
     return np.arange(0, n_beams, step, dtype=np.int64)
+
+
+def _as_float32(geometry: ScanGeometry) -> ScanGeometry:
+    def f32(value: float) -> float:
+        return float(np.float32(value))
+
+    return dataclasses.replace(
+        geometry,
+        angle_min=f32(geometry.angle_min),
+        angle_increment=f32(geometry.angle_increment),
+        range_min=f32(geometry.range_min),
+        range_max=f32(geometry.range_max),
+    )
 
 
 @dataclass(frozen=True)
@@ -53,9 +68,16 @@ class LaserFrame:
 
     @classmethod
     def build(cls, ranges: np.ndarray, geometry: ScanGeometry, params: AmclParams) -> LaserFrame:
+        """The scan at a LaserScan message's precision (float32), then nav2's beam selection.
+
+        Rounding the ranges, angles and limits to float32 first makes a log give the
+        same run whether it comes as CSV (float64 text) or as a ROS bag (float32): a
+        particle filter turns a 1e-7 m difference into a different run.
+        """
+        geometry = _as_float32(geometry)
         index = selected_beams(geometry.n_beams, params.max_beams)
         bearings = geometry.angle_min + geometry.angle_increment * index
-        picked = np.asarray(ranges, dtype=np.float64)[index]
+        picked = np.asarray(ranges, dtype=np.float32)[index].astype(np.float64)
         range_min, range_max = model_range_limits(params, geometry)
         with np.errstate(invalid="ignore"):
             valid = (

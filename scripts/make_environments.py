@@ -175,7 +175,8 @@ def bedroom() -> Environment:
     s.box(4.15, 2.00, 4.60, 3.00)  # dresser on the right wall
     s.disc(4.30, 1.40, 0.20)  # laundry basket
     return Environment(
-        s.grid("bedroom"), (0.50, 0.45, 0.0),
+        s.grid("bedroom"),
+        (0.50, 0.45, 0.0),
         "4.6 x 4.0 m room; double bed, two nightstands, wardrobe, dresser, laundry basket; "
         "door in the bottom wall onto a piece of hallway",
     )
@@ -195,7 +196,8 @@ def study() -> Environment:
     s.disc(0.80, 2.60, 0.25)  # round side table (pedestal)
     s.disc(1.50, 4.00, 0.12)  # floor lamp
     return Environment(
-        s.grid("study"), (2.60, 0.50, math.pi / 2),
+        s.grid("study"),
+        (2.60, 0.50, math.pi / 2),
         "4.4 x 4.2 m room; bookshelves, desk (pedestal and legs) with an office chair, filing "
         "cabinet, armchair, side table, floor lamp; door in the top wall",
     )
@@ -212,7 +214,8 @@ def garage() -> Environment:
     s.disc(3.20, 5.40, 0.30)  # wheelie bin
     s.box(0.10, 1.50, 0.15, 3.20)  # bicycle against the left wall
     return Environment(
-        s.grid("garage"), (3.65, 0.60, math.pi / 2),
+        s.grid("garage"),
+        (3.65, 0.60, math.pi / 2),
         "4.6 x 6.0 m room; car, workbench, back-wall shelving, wheelie bin, bicycle; recessed "
         "garage door in the bottom wall, door into the house in the right wall",
     )
@@ -233,7 +236,8 @@ def dining_room() -> Environment:
     s.box(4.55, 1.60, 5.00, 2.80)  # china cabinet
     s.disc(4.60, 0.40, 0.20)  # potted plant
     return Environment(
-        s.grid("dining_room"), (0.80, 0.50, 0.0),
+        s.grid("dining_room"),
+        (0.80, 0.50, 0.0),
         "5.0 x 4.4 m room; table (four legs) with six chairs (legs), sideboard, china cabinet, "
         "potted plant; wide opening to the kitchen in the left wall, door in the top wall",
     )
@@ -254,7 +258,8 @@ def turtle_world() -> Environment:
     # A 3 m x 1 m loop cannot keep 0.3 m from a 1.1 m grid of 0.15 m pillars: its ends sit
     # 0.4 m past the outer columns at best (3 = 2 x 1.1 + 2 x 0.4), so 0.25 m is the most.
     return Environment(
-        s.grid("turtle_world"), (-1.50, -0.50, 0.0),
+        s.grid("turtle_world"),
+        (-1.50, -0.50, 0.0),
         "hexagonal arena 4.5 m across flats (0.15 m walls), five corners cut by hexagonal "
         "blocks, 3 x 3 pillars of radius 0.15 m spaced 1.1 m",
         min_clearance=0.25,
@@ -278,7 +283,8 @@ def obstacle_world() -> Environment:
     for cx, cy, w, h, deg in boxes:
         s.turned_box(2.5 + cx, 2.5 + cy, w, h, deg)
     return Environment(
-        s.grid("obstacle_world"), (1.00, 0.50, 0.0),
+        s.grid("obstacle_world"),
+        (1.00, 0.50, 0.0),
         "5 x 5 m walled square (0.1 m walls) with eight boxes of 0.3-1.2 m, three of them turned",
     )
 
@@ -336,13 +342,20 @@ def main(argv: list[str] | None = None) -> int:
             )
         write_map(grid, maps_dir / f"{name}.yaml")
         scans = simulate_log(
-            grid, waypoints, "lds-01", rng_seed=SEEDS[name], range_noise_sd=RANGE_NOISE_SD,
-            dropout_prob=DROPOUT_PROB, short_prob=SHORT_PROB, odom_drift=ODOM_DRIFT, speed=0.1,
+            grid,
+            waypoints,
+            "lds-01",
+            rng_seed=SEEDS[name],
+            range_noise_sd=RANGE_NOISE_SD,
+            dropout_prob=DROPOUT_PROB,
+            short_prob=SHORT_PROB,
+            odom_drift=ODOM_DRIFT,
+            speed=0.1,
         )
         write_csv_log(
-            scans_dir / f"{name}.csv", scans,
-            comments=["source: simulated by scripts/make_environments.py",
-                      f"recorded in: {name}"],
+            scans_dir / f"{name}.csv",
+            scans,
+            comments=["source: simulated by scripts/make_environments.py", f"recorded in: {name}"],
         )
         if args.preview is not None:
             args.preview.mkdir(parents=True, exist_ok=True)

@@ -75,8 +75,21 @@ def assert_same_scans(read: list[Scan], written: list[Scan]) -> None:
 def test_reads_scans_and_skips_comments_anywhere(tmp_path):
     text = csv_text([record(0.0), record(0.5, (4.0, 5.0, 6.0))])
     lines = text.splitlines()
-    text = "\n".join([lines[0], "# before the header", lines[1], "# between", lines[2],
-                      "", lines[3], "# at the end"]) + "\n"
+    text = (
+        "\n".join(
+            [
+                lines[0],
+                "# before the header",
+                lines[1],
+                "# between",
+                lines[2],
+                "",
+                lines[3],
+                "# at the end",
+            ]
+        )
+        + "\n"
+    )
     scans = read_text(tmp_path, text)
     assert [scan.stamp for scan in scans] == [0.0, 0.5]
     assert [scan.line for scan in scans] == [5, 7]
@@ -218,8 +231,12 @@ def test_range_limits_must_make_sense(tmp_path):
 
 @pytest.mark.parametrize(
     "text",
-    ["", "\n\n", "# only\n# comments\n", "stamp,odom_x,odom_y,odom_theta,angle_min,"
-     "angle_increment,range_min,range_max,r0\n"],
+    [
+        "",
+        "\n\n",
+        "# only\n# comments\n",
+        "stamp,odom_x,odom_y,odom_theta,angle_min,angle_increment,range_min,range_max,r0\n",
+    ],
 )
 def test_log_without_scans(tmp_path, text):
     assert "contains no scans" in error_of(tmp_path, text).message
@@ -362,21 +379,26 @@ def test_scans_round_trip_exactly(tmp_path_factory, scans):
     write_csv_log(path, scans, comments=["source: hypothesis"])
     read = list(read_csv_log(path))
     assert_same_scans(read, scans)
-    assert all(np.signbit(a.odom).tolist() == np.signbit(b.odom).tolist()
-               for a, b in zip(read, scans, strict=True))
+    assert all(
+        np.signbit(a.odom).tolist() == np.signbit(b.odom).tolist()
+        for a, b in zip(read, scans, strict=True)
+    )
 
 
 VALID_LOG = csv_text(
-    [record(0.0, gt_x=1.0, gt_y=2.0, gt_theta=0.5), record(0.5, ("nan", "", 7.0),
-                                                          gt_x=1.0, gt_y=2.0, gt_theta=0.5)],
+    [
+        record(0.0, gt_x=1.0, gt_y=2.0, gt_theta=0.5),
+        record(0.5, ("nan", "", 7.0), gt_x=1.0, gt_y=2.0, gt_theta=0.5),
+    ],
     comments=("source: test", "recorded in: nowhere"),
 ).encode()
 
 
 @settings(max_examples=200, deadline=None)
 @given(
-    edits=st.lists(st.tuples(st.integers(0, len(VALID_LOG) - 1), st.integers(0, 255)),
-                   min_size=1, max_size=4),
+    edits=st.lists(
+        st.tuples(st.integers(0, len(VALID_LOG) - 1), st.integers(0, 255)), min_size=1, max_size=4
+    ),
     cut=st.one_of(st.none(), st.integers(0, len(VALID_LOG))),
 )
 def test_corrupted_logs_give_scan_log_error_only(tmp_path_factory, edits, cut):

@@ -35,8 +35,13 @@ REPO = Path(__file__).resolve().parents[1]
 def cast(occ, res, x, y, theta, bearings, range_max=5.0) -> np.ndarray:
     """cast_scan on any array-likes."""
     return cast_scan(
-        np.ascontiguousarray(occ, dtype=np.uint8), res, x, y, theta,
-        np.asarray(bearings, dtype=np.float64), range_max,
+        np.ascontiguousarray(occ, dtype=np.uint8),
+        res,
+        x,
+        y,
+        theta,
+        np.asarray(bearings, dtype=np.float64),
+        range_max,
     )
 
 
@@ -203,7 +208,11 @@ def same_ranges(a, b) -> bool:
 def small_loop(grid, **kwargs):
     start = world(grid, 0.8, 0.8, 0.0)
     return simulate_log(
-        grid, rectangle_waypoints(*start, 1.5, 0.6), "lds-01", speed=0.5, angular_speed=1.0,
+        grid,
+        rectangle_waypoints(*start, 1.5, 0.6),
+        "lds-01",
+        speed=0.5,
+        angular_speed=1.0,
         **kwargs,
     )
 
@@ -265,9 +274,7 @@ def test_dropouts_are_nan_and_short_readings_are_short():
 
 def test_rectangle_waypoints_geometry():
     wps = rectangle_waypoints(1.0, 2.0, math.pi / 2, 3.0, 1.0)
-    np.testing.assert_allclose(
-        wps[:, :2], [[1, 2], [1, 5], [0, 5], [0, 2], [1, 2]], atol=1e-12
-    )
+    np.testing.assert_allclose(wps[:, :2], [[1, 2], [1, 5], [0, 5], [0, 2], [1, 2]], atol=1e-12)
     headings = [math.pi / 2, -math.pi, -math.pi / 2, 0.0, math.pi / 2]
     np.testing.assert_allclose(wps[:, 2], headings, atol=1e-12)
     sides = np.hypot(*np.diff(wps[:, :2], axis=0).T)
@@ -298,11 +305,17 @@ def test_clearance_of_a_path():
 @pytest.mark.parametrize(
     ("call", "message"),
     [
-        (lambda g: simulate_log(g, [[0.0, 0.0], [1.0, 0.0]]), r"start pose \(0, 0\) is not on a "
-         r"free cell of map 'room' \(it is unknown\)"),
+        (
+            lambda g: simulate_log(g, [[0.0, 0.0], [1.0, 0.0]]),
+            r"start pose \(0, 0\) is not on a "
+            r"free cell of map 'room' \(it is unknown\)",
+        ),
         (lambda g: simulate_log(g, [[0.5, 0.5], [3.2, 2.1]]), r"waypoint 2 .* \(it is occupied\)"),
-        (lambda g: simulate_log(g, [[1.0, 1.0], [3.5, 2.15]]), r"path from waypoint 1 to 2 "
-         "crosses a non-free cell"),
+        (
+            lambda g: simulate_log(g, [[1.0, 1.0], [3.5, 2.15]]),
+            r"path from waypoint 1 to 2 "
+            "crosses a non-free cell",
+        ),
         (lambda g: simulate_log(g, [[1.0, 1.0], [2.0, 1.0]], speed=-0.1), "speed must be"),
         (lambda g: simulate_log(g, [[1.0, 1.0], [2.0, 1.0]], dropout_prob=2), "probability"),
         (lambda g: simulate_log(g, [[1.0, 1.0]]), "at least 2 waypoints"),
@@ -350,16 +363,34 @@ def test_read_waypoints_errors_name_the_line(tmp_path, text, message):
 def test_cli_writes_the_log_simulate_log_returns(tmp_path):
     write_map(room_grid(origin=(0.0, 0.0, 0.0)), tmp_path / "room.yaml")
     out = tmp_path / "log.csv"
-    args = ["simulate", "--map", str(tmp_path / "room.yaml"), "--rectangle", "0.8,0.8,0",
-            "--rectangle-size", "1.5,0.6", "--speed", "0.5", "--dropout", "0.01", "--seed", "5",
-            "-o", str(out)]
+    args = [
+        "simulate",
+        "--map",
+        str(tmp_path / "room.yaml"),
+        "--rectangle",
+        "0.8,0.8,0",
+        "--rectangle-size",
+        "1.5,0.6",
+        "--speed",
+        "0.5",
+        "--dropout",
+        "0.01",
+        "--seed",
+        "5",
+        "-o",
+        str(out),
+    ]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
     assert out.read_text().startswith("# source: simulated by maprecog simulate --map ")
     got = list(read_csv_log(out))
     want = simulate_log(
-        read_map(tmp_path / "room.yaml"), rectangle_waypoints(0.8, 0.8, 0.0, 1.5, 0.6),
-        rng_seed=5, dropout_prob=0.01, odom_drift=(0.05, 0.05), speed=0.5,
+        read_map(tmp_path / "room.yaml"),
+        rectangle_waypoints(0.8, 0.8, 0.0, 1.5, 0.6),
+        rng_seed=5,
+        dropout_prob=0.01,
+        odom_drift=(0.05, 0.05),
+        speed=0.5,
     )
     assert same_ranges(got, want)
     assert [a.gt for a in got] == [b.gt for b in want]

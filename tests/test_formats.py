@@ -1,0 +1,62 @@
+"""One log, any format: a CARMEN log, its CSV and bags made from it give the same run."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import pytest
+from click.testing import CliRunner
+from maprecog_cli.main import cli
+
+from maprecog.config import RunParams
+from maprecog.io.csvlog import read_csv_log
+from maprecog.io.mapserver import read_maps
+from maprecog.io.registry import open_scans
+from maprecog.io.rosbag import write_rosbag
+from maprecog.recognise import recognise
+
+SCANS_FOR_BAGS = 200  # the intel rooms run decides well within these
+
+
+def _outcome(grids, scans):
+    result = recognise(grids, scans, RunParams(seed=4))
+    return result.winner, result.decided, result.steps
+
+
+def test_carmen_log_runs_like_the_shared_csv_of_the_same_data(radish):
+    grids = read_maps([radish / "intel" / "rooms" / "maps"])
+    carmen = _outcome(grids, open_scans(radish / "intel" / "raw.log.gz"))
+    csv = _outcome(grids, open_scans(radish / "intel" / "log.csv"))
+    assert carmen == csv
+    assert carmen[1]  # decided, so the steps are compared too
+
+
+def test_converted_log_gives_the_same_json_as_the_original(radish, tmp_path):
+    maps = str(radish / "intel" / "rooms" / "maps")
+    raw = str(radish / "intel" / "raw.log.gz")
+    converted = tmp_path / "intel.csv"
+    out = CliRunner().invoke(cli, ["convert", raw, "-o", str(converted)])
+    assert out.exit_code == 0, out.output
+    runs = [
+        CliRunner().invoke(cli, ["run", "--maps", maps, "--scans", log, "--json", "--seed", "2"])
+        for log in (raw, str(converted))
+    ]
+    assert runs[0].exit_code == runs[1].exit_code == 0
+    assert runs[0].output == runs[1].output
+    assert json.loads(runs[0].output)["decided"]
+
+
+@pytest.mark.parametrize(
+    ("version", "storage", "odometry"),
+    [(1, "sqlite3", "topic"), (2, "sqlite3", "tf"), (2, "mcap", "topic")],
+)
+def test_bag_made_from_a_log_runs_like_the_log(radish, tmp_path, version, storage, odometry):
+    grids = read_maps([radish / "intel" / "rooms" / "maps"])
+    scans = list(itertools.islice(read_csv_log(radish / "intel" / "log.csv"), SCANS_FOR_BAGS))
+    bag = tmp_path / ("intel.bag" if version == 1 else "intel")
+    write_rosbag(bag, scans, version=version, storage=storage, odometry=odometry)
+    from_bag = _outcome(grids, open_scans(bag))
+    from_csv = _outcome(grids, iter(scans))
+    assert from_bag == from_csv
+    assert from_csv[1]

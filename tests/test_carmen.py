@@ -248,3 +248,14 @@ def test_range_max_matches_the_shared_csv_logs(radish):
         carmen = next(iter(read_carmen_log(radish / building / "raw.log.gz")))
         csv = next(iter(read_csv_log(radish / building / "log.csv")))
         assert carmen.geometry.range_max == pytest.approx(csv.geometry.range_max)
+
+
+def test_cli_reports_a_short_laser_line_in_one_line(tmp_path):
+    from click.testing import CliRunner
+    from maprecog_cli.main import cli
+
+    log = write(tmp_path, "ODOM 0 0 0 0 0 0 1.0 host 1.0\nFLASER 3 1 2\n")
+    out = CliRunner().invoke(cli, ["convert", str(log), "-o", str(tmp_path / "out.csv")])
+    assert out.exit_code == 2
+    assert f"{log}:2:" in out.output and "Traceback" not in out.output
+    assert not (tmp_path / "out.csv").exists()

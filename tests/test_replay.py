@@ -103,3 +103,32 @@ def test_cli_replay_names_runs_by_folder_or_map_equals(tmp_path):
     assert doc["history"][0]["beliefs"]["a"] == pytest.approx(4 / 5)
     bad = CliRunner().invoke(cli, ["replay", "--maps", str(maps), str(tmp_path / "run2")])
     assert bad.exit_code == 2 and "no map named 'run2'" in bad.output
+
+
+def test_cli_replay_of_bags_equals_replay_of_the_same_folders(tmp_path):
+    from maprecog.io.rosbag import AmclSample, write_amcl_run
+
+    maps = tmp_path / "maps"
+    maps.mkdir()
+    for name in ("a", "b"):
+        write_map(_grid(name), maps / f"{name}.yaml")
+    clouds = {"a": [[(0.5, 0.5), (0.2, 0.3), (1.5, 0.5)]] * 3, "b": [[(1.5, 0.5), (0.4, 1.2)]] * 3}
+    variances = {"a": [(0.2, 0.3, 0.1)] * 3, "b": [(0.1, 0.1, 0.3)] * 3}
+    for name in ("a", "b"):
+        _write_run(tmp_path / f"folder_{name}", clouds[name], variances[name])
+        samples = []
+        for k, update in enumerate(read_authors_folder(tmp_path / f"folder_{name}"), start=1):
+            samples.append(AmclSample(float(k), update.particles, None, update.covariance))
+        write_amcl_run(tmp_path / f"{name}_bag", samples, particle_type="PoseArray")
+    docs = []
+    for runs in (
+        [f"a={tmp_path / 'folder_a'}", f"b={tmp_path / 'folder_b'}"],
+        [f"a={tmp_path / 'a_bag'}", f"b={tmp_path / 'b_bag'}"],
+    ):
+        out = CliRunner().invoke(cli, ["replay", "--maps", str(maps), *runs, "--json"])
+        assert out.exit_code == 0, out.output
+        docs.append(json.loads(out.output))
+    beliefs = [[step["beliefs"] for step in doc["history"]] for doc in docs]
+    assert len(beliefs[0]) == 3
+    for left, right in zip(*beliefs, strict=True):
+        assert left == pytest.approx(right, rel=1e-9)

@@ -404,6 +404,8 @@ def _old_format_range_max(path: str, kinds: tuple[str, ...]) -> float | None:
             values = [float(v) for v in fields[2 : 2 + n]]
         except (ValueError, IndexError):
             return None  # the main pass reports the broken line
+        if len(values) != n:
+            return None
         if first is None:
             first, same = values, np.zeros(n, dtype=np.int64)
         elif len(values) != len(first):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,8 @@ from maprecog.kernels import field, motion, resample, sensor, stats
 from maprecog.scans import ScanGeometry
 
 # Particles on which the map evidence is scored with the beam model.
+# Fewest particles worth a chunk of their own on another thread.
+MIN_CHUNK = 1000
 EVIDENCE_SAMPLES = 256
 
 
@@ -123,8 +126,11 @@ class MapFilter:
         range_max: float,
         seed: int,
         evidence_temperature: float = 0.1,
+        chunks: tuple[Executor, int] | None = None,
     ) -> None:
+        """``chunks``: a thread pool and a chunk count to split sensor scoring over."""
         self.grid = grid
+        self.chunks = chunks
         self.evidence_temperature = evidence_temperature
         self.params = params
         self.range_max = range_max
@@ -169,7 +175,7 @@ class MapFilter:
         p = self.params
         grid = self.grid
         blocking = (grid.cells != 0).astype(np.uint8)
-        self.block = field.distance_field(blocking, 1.0, self.range_max / grid.resolution)
+        self.block = field.cell_distances(blocking)
         k = EVIDENCE_SAMPLES
         self._ex, self._ey, self._et, self._eloglik = (np.empty(k) for _ in range(4))
         if p.laser_model_type == "beam":
@@ -322,13 +328,30 @@ class MapFilter:
         p = self.params
         inv = 1.0 / self.resolution
         if p.laser_model_type == "beam":
-            self._beam(laser, self.x, self.y, self.t, n, self.loglik)
+            self._in_chunks(
+                n,
+                lambda a, b: self._beam(
+                    laser, self.x[a:b], self.y[a:b], self.t[a:b], b - a, self.loglik[a:b]
+                ),
+            )
             return
         bx = laser.valid_x * inv
         by = laser.valid_y * inv
         if p.laser_model_type == "likelihood_field":
-            sensor.likelihood_field(
-                self.x, self.y, self.t, n, bx, by, self.score, inv, self.off_map_score, self.loglik
+            self._in_chunks(
+                n,
+                lambda a, b: sensor.likelihood_field(
+                    self.x[a:b],
+                    self.y[a:b],
+                    self.t[a:b],
+                    b - a,
+                    bx,
+                    by,
+                    self.score,
+                    inv,
+                    self.off_map_score,
+                    self.loglik[a:b],
+                ),
             )
         else:
             sensor.likelihood_field_prob(
@@ -350,6 +373,20 @@ class MapFilter:
                 self.counts,
                 self.loglik,
             )
+
+    def _in_chunks(self, n: int, score) -> None:
+        """Run ``score(a, b)`` over particles a..b-1, split across the chunk pool if there is one.
+
+        Only per-particle kernels without random draws are split, so the result
+        is the same for any number of chunks.
+        """
+        chunks = self.chunks
+        if chunks is None or n < 2 * MIN_CHUNK:
+            score(0, n)
+            return
+        count = min(chunks[1], n // MIN_CHUNK)
+        bounds = [n * k // count for k in range(count + 1)]
+        list(chunks[0].map(lambda k: score(bounds[k], bounds[k + 1]), range(count)))
 
     def _recovery_probability(self, log_evidence: float) -> float:
         """AMCL's augmented-MCL random-particle rate from slow/fast averages of the evidence."""

@@ -114,10 +114,16 @@ class Recogniser:
         self.history: list[StepRecord] = []
         self.scans = 0
         self.pool = ThreadPoolExecutor(_thread_count(params.threads, len(grids)))
+        # Sensor scoring of big clouds is split over all cores, so a lone or
+        # dominant map (a campus among rooms) does not leave cores idle.
+        self.cores = _thread_count(params.threads, 1 << 30)
+        self.chunk_pool = ThreadPoolExecutor(self.cores) if self.cores > 1 else None
         self._last_steps: list[FilterStep] | None = None
 
     def close(self) -> None:
         self.pool.shutdown(wait=True)
+        if self.chunk_pool is not None:
+            self.chunk_pool.shutdown(wait=True)
 
     def _start(self, scan: Scan) -> None:
         self.geometry = scan.geometry
@@ -127,6 +133,9 @@ class Recogniser:
             self.params = dataclasses.replace(self.params, amcl=amcl)
         _, range_max = model_range_limits(self.params.amcl, scan.geometry)
         seeds = [map_seed(self.params.seed, name) for name in self.names]
+        chunks = None
+        if self.chunk_pool is not None:
+            chunks = (self.chunk_pool, self.cores)
         self.filters = list(
             self.pool.map(
                 lambda item: MapFilter(
@@ -135,6 +144,7 @@ class Recogniser:
                     range_max,
                     item[1],
                     self.params.belief.evidence_temperature,
+                    chunks,
                 ),
                 zip(self.grids, seeds, strict=True),
             )

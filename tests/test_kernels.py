@@ -56,12 +56,61 @@ def test_beam_ray_march_finds_wall_at_known_range():
     # 1 m x 1 m room at 0.05 m; wall (blocking) at column 15, i.e. x = 0.75 m.
     cells = np.zeros((20, 20), dtype=np.uint8)
     cells[:, 15:] = 1
-    block = field.distance_field(cells, 1.0, 1e6)
+    block = field.cell_distances(cells)
     for x0 in (0.1, 0.33, 0.5):
         r = sensor.march_ray(block, x0 / 0.05, 10.5, 1.0, 0.0, 1000.0) * 0.05
         assert abs(r - (0.75 - x0)) <= 0.026  # within half a cell of the true range
     # Leaving the map without hitting anything gives the maximum range.
     assert sensor.march_ray(block, 2.0, 10.5, -1.0, 0.0, 80.0) == 80.0
+
+
+def _fine_cast(blocking, ox, oy, dx, dy, max_cells):
+    """Reference ray cast: walk in 1/100 cell steps to the first blocking cell."""
+    h, w = blocking.shape
+    for t in np.arange(0.0, max_cells, 0.01):
+        x, y = ox + t * dx, oy + t * dy
+        if x < 0 or y < 0 or x >= w or y >= h:
+            return max_cells
+        if blocking[int(y), int(x)]:
+            return t
+    return max_cells
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_marched_rays_match_a_fine_ray_cast(seed):
+    rng = np.random.default_rng(seed)
+    blocking = np.zeros((40, 50), dtype=np.uint8)
+    blocking[[0, -1], :] = 1
+    blocking[:, [0, -1]] = 1
+    for _ in range(6):
+        r, c = rng.integers(0, 40), rng.integers(0, 50)
+        blocking[r : r + rng.integers(1, 6), c : c + rng.integers(1, 6)] = 1
+    free = np.argwhere(blocking == 0)
+    r, c = free[rng.integers(len(free))]
+    ox, oy = c + rng.random(), r + rng.random()
+    angles = rng.uniform(-np.pi, np.pi, 13)
+    dx, dy = np.cos(angles), np.sin(angles)
+    block = field.cell_distances(blocking)
+    out = np.empty(13)
+    sensor.march_rays(block, ox, oy, dx, dy, 300.0, out)
+    want = [_fine_cast(blocking, ox, oy, a, b, 300.0) for a, b in zip(dx, dy, strict=True)]
+    singles = [sensor.march_ray(block, ox, oy, a, b, 300.0) for a, b in zip(dx, dy, strict=True)]
+    np.testing.assert_array_equal(out, singles)  # lockstep changes nothing
+    for got, ref, a, b in zip(out, want, dx, dy, strict=True):
+        # Never short of the wall; past it by at most a cell, unless the ray only
+        # clips the corner of the first blocking cell (the marcher may step over it).
+        assert got >= ref - 0.02
+        assert got <= ref + 1.0 or _clipped(blocking, ox + ref * a, oy + ref * b, a, b)
+
+
+def _clipped(blocking, x, y, dx, dy):
+    """True when the ray runs under 3/4 of a cell inside the cell it enters at (x, y)."""
+    cell = (int(y), int(x))
+    t = 0.0
+    while (int(y + t * dy), int(x + t * dx)) == cell:
+        t += 0.01
+    return t < 0.75
 
 
 def test_reweight_returns_log_evidence_and_normalises():

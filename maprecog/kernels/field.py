@@ -80,6 +80,22 @@ def distance_field(targets, resolution, max_dist):
 
 
 @njit(cache=True, nogil=True)
+def cell_distances(targets):
+    """uint8 distance in whole cells (rounded down, at most 255) to the nearest target.
+
+    The ray marcher's field: one byte a cell keeps a map's field in L2 cache,
+    and rounding down keeps every step short of the wall.
+    """
+    sq = squared_edt(targets)
+    h, w = targets.shape
+    out = np.empty((h, w), dtype=np.uint8)
+    for r in range(h):
+        for c in range(w):
+            out[r, c] = min(int(math.sqrt(sq[r, c])), 255)
+    return out
+
+
+@njit(cache=True, nogil=True)
 def count_not_free(px, py, n, free, inv_resolution):
     """Number of particles 0..n-1 whose cell is not free (occupied, unknown or off the map)."""
     h, w = free.shape

@@ -129,26 +129,76 @@ def likelihood_field_prob(
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _march_step(block, ox, oy, dx, dy, t, max_cells, w, h):
+    """One step of a ray at distance ``t``: (new t, still going)."""
+    x = ox + t * dx
+    y = oy + t * dy
+    if x < 0.0 or y < 0.0 or x >= w or y >= h:
+        return max_cells, False
+    d = block[int(y), int(x)]
+    if d == 0:
+        return t, False
+    t += max(d - 1.415, 0.5)
+    if t >= max_cells:
+        return max_cells, False
+    return t, True
+
+
+@njit(cache=True, nogil=True)
 def march_ray(block, ox, oy, dx, dy, max_cells):
     """Range (cells) from (ox, oy) along unit (dx, dy) to the first blocking cell.
 
-    ``block`` holds, per cell, the distance in cells to the nearest cell that is
-    not free (0 on such cells). Like AMCL's map_calc_range, a ray that leaves the
-    map or finds nothing within ``max_cells`` returns ``max_cells``. Steps are
-    the free distance less one cell diagonal (never less than half a cell).
+    ``block`` holds, per cell, the distance in whole cells to the nearest cell
+    that is not free (0 on such cells; uint8, so a 2-D map's field fits in L2).
+    Like AMCL's map_calc_range, a ray that leaves the map or finds nothing
+    within ``max_cells`` returns ``max_cells``. Steps are the free distance less
+    one cell diagonal (never less than half a cell), so no wall is jumped.
     """
     h, w = block.shape
     t = 0.0
-    while t < max_cells:
-        x = ox + t * dx
-        y = oy + t * dy
-        if x < 0.0 or y < 0.0 or x >= w or y >= h:
-            return max_cells
-        d = block[int(y), int(x)]
-        if d <= 0.0:
-            return t
-        t += max(d - 1.415, 0.5)
-    return max_cells
+    going = max_cells > 0.0
+    while going:
+        t, going = _march_step(block, ox, oy, dx, dy, t, max_cells, w, h)
+    return t if max_cells > 0.0 else max_cells
+
+
+@njit(cache=True, nogil=True)
+def march_rays(block, ox, oy, dx, dy, max_cells, out):
+    """``out[i]`` = march_ray along (dx[i], dy[i]), four rays advanced in lockstep.
+
+    A ray's next step depends on the cell it just read, so one ray at a time
+    waits on memory at every step; four independent rays keep four loads in
+    flight.
+    """
+    h, w = block.shape
+    m = dx.shape[0]
+    for first in range(0, m, 4):
+        last = min(first + 4, m)
+        t0 = t1 = t2 = t3 = 0.0
+        g0 = first < last
+        g1 = first + 1 < last
+        g2 = first + 2 < last
+        g3 = first + 3 < last
+        x0, y0 = dx[first], dy[first]
+        x1, y1 = (dx[first + 1], dy[first + 1]) if g1 else (0.0, 0.0)
+        x2, y2 = (dx[first + 2], dy[first + 2]) if g2 else (0.0, 0.0)
+        x3, y3 = (dx[first + 3], dy[first + 3]) if g3 else (0.0, 0.0)
+        while g0 or g1 or g2 or g3:
+            if g0:
+                t0, g0 = _march_step(block, ox, oy, x0, y0, t0, max_cells, w, h)
+            if g1:
+                t1, g1 = _march_step(block, ox, oy, x1, y1, t1, max_cells, w, h)
+            if g2:
+                t2, g2 = _march_step(block, ox, oy, x2, y2, t2, max_cells, w, h)
+            if g3:
+                t3, g3 = _march_step(block, ox, oy, x3, y3, t3, max_cells, w, h)
+        out[first] = t0
+        if first + 1 < last:
+            out[first + 1] = t1
+        if first + 2 < last:
+            out[first + 2] = t2
+        if first + 3 < last:
+            out[first + 3] = t3
 
 
 @njit(cache=True, nogil=True, fastmath=True)
@@ -179,13 +229,23 @@ def beam(
 
     With ``product`` true, log p = sum of log pz instead (independent beams, a
     proper likelihood). ``obs`` (m) holds ``range_max`` for no-return beams;
-    bearings are cos/sin in the laser frame; expected ranges are ray-marched.
+    bearings are cos/sin in the laser frame; expected ranges are ray-marched
+    (:func:`march_rays`). The parts of pz that depend only on the measured range
+    (the short-reading and max/random terms) are computed once per scan.
     """
     m = obs.shape[0]
     inv_res = 1.0 / resolution
     max_cells = range_max * inv_res
     denom = 2.0 * sigma_hit * sigma_hit
     rand = z_rand / range_max
+    short = np.empty(m)
+    floor = np.empty(m)
+    for i in range(m):
+        short[i] = z_short * lambda_short * math.exp(-lambda_short * obs[i])
+        floor[i] = z_max if obs[i] >= range_max else rand
+    dx = np.empty(m)
+    dy = np.empty(m)
+    cells = np.empty(m)
     for j in range(n):
         c = math.cos(pt[j])
         s = math.sin(pt[j])
@@ -193,23 +253,18 @@ def beam(
         oy = (py[j] + s * laser_x + c * laser_y) * inv_res
         ca = math.cos(pt[j] + laser_yaw)
         sa = math.sin(pt[j] + laser_yaw)
-        p = 1.0
-        logp = 0.0
         for i in range(m):
-            dx = ca * cos_b[i] - sa * sin_b[i]
-            dy = sa * cos_b[i] + ca * sin_b[i]
-            expected = march_ray(block, ox, oy, dx, dy, max_cells) * resolution
-            z = obs[i] - expected
-            pz = z_hit * math.exp(-(z * z) / denom)
+            dx[i] = ca * cos_b[i] - sa * sin_b[i]
+            dy[i] = sa * cos_b[i] + ca * sin_b[i]
+        march_rays(block, ox, oy, dx, dy, max_cells, cells)
+        total = 0.0 if product else 1.0
+        for i in range(m):
+            z = obs[i] - cells[i] * resolution
+            pz = z_hit * math.exp(-(z * z) / denom) + floor[i]
             if z < 0.0:
-                pz += z_short * lambda_short * math.exp(-lambda_short * obs[i])
-            if obs[i] >= range_max:
-                pz += z_max
-            else:
-                pz += rand
-            p += pz * pz * pz
-            logp += math.log(pz)
-        out[j] = logp if product else math.log(p)
+                pz += short[i]
+            total += math.log(pz) if product else pz * pz * pz
+        out[j] = total if product else math.log(total)
 
 
 @njit(cache=True, nogil=True)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import signal
+
 import click
 from maprecog_cli.convert import convert
 from maprecog_cli.evaluate import evaluate
@@ -15,6 +17,10 @@ from maprecog_cli.simulate import simulate
 @click.version_option(package_name="maprecog")
 def cli() -> None:
     """Tell a robot which of its occupancy-grid maps it is on, from laser scans and odometry."""
+    # A reader that goes away (`maprecog run ... --jsonl | head -1`) ends the run
+    # quietly, as it does any Unix filter, instead of with a broken-pipe error.
+    if hasattr(signal, "SIGPIPE"):
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
 
 
 cli.add_command(run)

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import nav2
 import numpy as np
+from child import run_measured
 
 from maprecog.amcl import LaserFrame, MapFilter, model_range_limits
 from maprecog.config import AmclParams, BeliefParams, RunParams
@@ -91,6 +92,11 @@ class Row:
 def log(message: str) -> None:
     """Progress on stderr, so stdout is only the table."""
     print(message, file=sys.stderr, flush=True)
+
+
+def cores_text(cpu_seconds: float, wall_seconds: float) -> str:
+    """How many cores the 2-thread runs got: well below 2 means another job took one."""
+    return f"2-thread runs got {cpu_seconds / wall_seconds:.2f} cores" if wall_seconds else ""
 
 
 def median_ms(seconds: list[float]) -> float:
@@ -354,18 +360,23 @@ def kernel_rows(settings: Settings, building: Building) -> list[Row]:
             task(0, n)
             split_in_halves(pool, task, n)
             times: dict[int, list[float]] = {1: [], 2: []}
+            two_thread_cpu = 0.0
             for _ in range(settings.kernel_repeats):
                 for threads in (1, 2):
+                    cpu = time.process_time()
                     start = time.perf_counter()
                     if threads == 1:
                         task(0, n)
                     else:
                         split_in_halves(pool, task, n)
                     times[threads].append(time.perf_counter() - start)
+                    if threads == 2:
+                        two_thread_cpu += time.process_time() - cpu
             per = {t: 1e9 * statistics.median(v) / (n * MAX_BEAMS) for t, v in times.items()}
             one_thread_ns[side] = per[1]
             size = f"{score.nbytes / 2**20:.2f} MiB" if side > 200 else f"{score.nbytes >> 10} KiB"
             notes = f"{n:,} particles x {MAX_BEAMS} beams, {settings.kernel_repeats} repeats"
+            notes += f"; {cores_text(two_thread_cpu, sum(times[2]))}"
             if side > 200:
                 notes += "; 1 thread " + ratio_text(per[1], one_thread_ns[200], "the L2 case")
             rows.append(
@@ -481,10 +492,10 @@ def recognition_rows(settings: Settings) -> list[Row]:
         log(f"4: recognition step, {count} maps")
         picks = [bundled[i % len(bundled)] for i in range(count)]
         grids = [dataclasses.replace(g, name=f"{g.name}-{i}") for i, g in enumerate(picks)]
-        ms = {
-            threads: step_ms(grids, scans, threads, settings.recognition_updates)
-            for threads in (1, 2)
-        }
+        ms, cores = {}, ""
+        for threads in (1, 2):
+            ms[threads], cpu, wall = step_ms(grids, scans, threads, settings.recognition_updates)
+            cores = cores_text(cpu, wall)
         per_map_single[count] = ms[1] / count
         rows.append(
             Row(
@@ -496,19 +507,26 @@ def recognition_rows(settings: Settings) -> list[Row]:
                 ratio_text(ms[1], ms[2], "speed-up"),
                 f"default AmclParams; median of {settings.recognition_updates} updates of "
                 "study.csv after the first; 1 thread per map "
-                + ratio_text(per_map_single[count], per_map_single[1], "vs 1 map"),
+                + ratio_text(per_map_single[count], per_map_single[1], "vs 1 map")
+                + f"; {cores}",
             )
         )
     return rows
 
 
-def step_ms(grids: list[OccupancyGrid], scans: list[Scan], threads: int, updates: int) -> float:
-    """Median ms of the feed() calls that updated, skipping the first (it builds the filters)."""
+def step_ms(
+    grids: list[OccupancyGrid], scans: list[Scan], threads: int, updates: int
+) -> tuple[float, float, float]:
+    """Median ms of the feed() calls that updated, skipping the first (it builds the filters).
+
+    Also returns the process CPU time and the wall time of those calls (cores used).
+    """
     recogniser = Recogniser(grids, RunParams(threads=threads, belief=BeliefParams(stop=False)))
-    times = []
+    times, cpu_total = [], 0.0
     try:
         seen = 0
         for scan in scans:
+            cpu = time.process_time()
             start = time.perf_counter()
             record = recogniser.feed(scan)
             took = time.perf_counter() - start
@@ -517,11 +535,12 @@ def step_ms(grids: list[OccupancyGrid], scans: list[Scan], threads: int, updates
             seen += 1
             if seen > 1:
                 times.append(took)
+                cpu_total += time.process_time() - cpu
             if len(times) >= updates:
                 break
     finally:
         recogniser.close()
-    return median_ms(times)
+    return median_ms(times), cpu_total, sum(times)
 
 
 # --- 5: whole process --------------------------------------------------------------------------
@@ -533,18 +552,11 @@ def maprecog_command() -> list[str]:
 
 
 def run_child(args: list[str], cache_dir: str) -> tuple[float, float, int]:
-    """(wall s, peak RSS MiB, exit status) of one child, its own rusage from wait4."""
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
-    with tempfile.TemporaryFile() as output:
-        start = time.perf_counter()
-        child = subprocess.Popen(args, cwd=REPO, env=env, stdout=output, stderr=subprocess.STDOUT)
-        _, status, usage = os.wait4(child.pid, 0)
-        wall = time.perf_counter() - start
-        child.returncode = os.waitstatus_to_exitcode(status)
-        if child.returncode != 0:
-            output.seek(0)
-            log(f"  exit {child.returncode}: {' '.join(args)}\n{output.read().decode()[-2000:]}")
-    return wall, usage.ru_maxrss / 1024.0, child.returncode
+    """(wall s, peak RSS MiB, exit status) of one child with its own numba cache dir."""
+    done = run_measured(args, cwd=REPO, env=dict(os.environ, NUMBA_CACHE_DIR=cache_dir))
+    if done.status != 0:
+        log(f"  exit {done.status}: {' '.join(args)}\n{done.stderr[-2000:]}")
+    return done.wall, done.peak_mib, done.status
 
 
 def process_rows(settings: Settings) -> list[Row]:
@@ -588,6 +600,7 @@ def memory_rows(cache_dir: str) -> list[Row]:
         folder = RADISH / building
         cases.append((building, folder / "map.yaml", folder / "segments" / building / "0.csv"))
     rows, base = [], None
+    _, floor, _ = run_child([sys.executable, "-c", "import maprecog.recognise"], cache_dir)
     for name, map_path, scans_path in cases:
         if not map_path.exists() or not scans_path.exists():
             log(f"5: {name}: {map_path} or {scans_path} missing, skipped")
@@ -615,7 +628,8 @@ def memory_rows(cache_dir: str) -> list[Row]:
                 f"{rss:.0f}",
                 f"study {base:.0f}",
                 ratio_text(rss, base, "vs study"),
-                f"warm cache; {scans_path.name} of {scans_path.parent.name}, wall {wall:.1f} s"
+                f"warm cache; {scans_path.name} of {scans_path.parent.name}, wall {wall:.1f} s; "
+                f"{rss - floor:.0f} MiB above `import maprecog.recognise` ({floor:.0f} MiB)"
                 + ("" if status == 0 else f", exit {status}"),
             )
         )

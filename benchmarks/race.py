@@ -24,13 +24,13 @@ import json
 import math
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import nav2
+from child import run_measured
 
 from maprecog.config import AmclParams
 from maprecog.io.csvlog import read_csv_log
@@ -95,20 +95,11 @@ def nav2_worker(args: argparse.Namespace) -> None:
 
 
 def run_child(args: list[str], env: dict[str, str]) -> tuple[float, float, str]:
-    """(wall s, peak RSS MiB, stdout) of one child; its own rusage from wait4."""
-    with tempfile.TemporaryFile() as output, tempfile.TemporaryFile() as errors:
-        start = time.perf_counter()
-        child = subprocess.Popen(args, cwd=REPO, env=env, stdout=output, stderr=errors)
-        _, status, usage = os.wait4(child.pid, 0)
-        wall = time.perf_counter() - start
-        child.returncode = os.waitstatus_to_exitcode(status)
-        output.seek(0)
-        errors.seek(0)
-        if child.returncode != 0:
-            raise SystemExit(
-                f"exit {child.returncode}: {' '.join(args)}\n{errors.read().decode()[-3000:]}"
-            )
-        return wall, usage.ru_maxrss / 1024.0, output.read().decode()
+    """(wall s, peak RSS MiB, stdout) of one child; stops the race if it fails."""
+    done = run_measured(args, cwd=REPO, env=env)
+    if done.status != 0:
+        raise SystemExit(f"exit {done.status}: {' '.join(args)}\n{done.stderr[-3000:]}")
+    return done.wall, done.peak_mib, done.stdout
 
 
 def maprecog_command(map_path: str, scans_path: str, args: argparse.Namespace) -> list[str]:

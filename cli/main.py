@@ -17,10 +17,6 @@ from maprecog_cli.simulate import simulate
 @click.version_option(package_name="maprecog")
 def cli() -> None:
     """Tell a robot which of its occupancy-grid maps it is on, from laser scans and odometry."""
-    # A reader that goes away (`maprecog run ... --jsonl | head -1`) ends the run
-    # quietly, as it does any Unix filter, instead of with a broken-pipe error.
-    if hasattr(signal, "SIGPIPE"):
-        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
 
 
 cli.add_command(run)
@@ -29,3 +25,14 @@ cli.add_command(render)
 cli.add_command(convert)
 cli.add_command(replay)
 cli.add_command(simulate)
+
+
+def main() -> None:
+    """The console script: the command group, ended quietly by a reader that goes away.
+
+    With SIGPIPE at its default, `maprecog run ... --jsonl | head -1` ends as any
+    Unix filter does, instead of with a broken-pipe error.
+    """
+    if hasattr(signal, "SIGPIPE"):
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+    cli()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import click
@@ -78,19 +79,36 @@ def run(
     params = build_run_params(**options)
     grids = read_maps(map_paths)
     readers = reader_options(scan_topic, odom_topic, odom_frame, base_frame)
+    skipped = []
+    if scans == "-":
+        # A live stream keeps going past a garbled row; the rows skipped are reported.
+        readers = dataclasses.replace(readers, on_bad_row=skipped.append)
     stream = open_scans(scans, scan_format, readers)
 
     def emit_step(record) -> None:
         dump_json({"type": "step", **step_to_dict(record)}, sys.stdout, indent=None)
 
     with progress_bar(progress and not jsonl, scans) as bar:
-        result = recognise(grids, bar.wrap(stream), params, on_step=emit_step if jsonl else None)
+        # With --jsonl every update is printed as it happens, so the final document
+        # leaves the history out and memory stays bounded on an endless stream.
+        result = recognise(
+            grids,
+            bar.wrap(stream),
+            params,
+            on_step=emit_step if jsonl else None,
+            keep_history=not jsonl or plot is not None,
+        )
+    if skipped:
+        result.warnings.append(
+            f"skipped {len(skipped)} garbled row(s) of the stream; the first: {skipped[0]}"
+        )
     for warning in result.warnings:
         click.echo(f"Warning: {warning}", err=True)
     if plot is not None:
         draw_belief_plot(result, plot, title=f"{scans} on {len(grids)} maps")
     if jsonl:
-        dump_json({"type": "result", **result_to_dict(result)}, sys.stdout, indent=None)
+        doc = result_to_dict(result, include_history=False)
+        dump_json({"type": "result", **doc}, sys.stdout, indent=None)
         return
     text = None if as_json else format_text(result) + "\n"
     write_result(output, text, result_to_dict(result) if as_json else None)

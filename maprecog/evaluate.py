@@ -172,8 +172,14 @@ def replay(result: Recognition, likelihood: str, params: RunParams) -> VariantRu
     trace = np.empty((len(result.history), len(names)))
     for k, record in enumerate(result.history):
         steps = [record.maps[n] for n in names]
-        logs = [log_likelihood(likelihood, m.f, m.cov_norm, m.log_evidence) for m in steps]
-        trace[k] = tracker.update(np.array(logs), np.array([m.fit for m in steps]))
+        logs = np.array(
+            [log_likelihood(likelihood, m.f, m.cov_norm, m.log_evidence) for m in steps]
+        )
+        fits = np.array([m.fit for m in steps])
+        if record.blind:  # as the run did: a scan with no valid beam leaves the belief alone
+            logs[:] = 0.0
+            fits[:] = -np.inf
+        trace[k] = tracker.update(logs, fits)
     final = tracker.probabilities
     ranking = sorted(zip(names, map(float, final), strict=True), key=lambda i: (-i[1], i[0]))
     return VariantRun(

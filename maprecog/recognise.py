@@ -50,6 +50,7 @@ class StepRecord:
     scan_index: int
     beliefs: dict[str, float]
     maps: dict[str, MapStep]
+    blind: bool = False  # the scan had no valid beam, so the belief was left as it was
 
 
 @dataclass
@@ -100,7 +101,10 @@ def _moved(last: np.ndarray, now: np.ndarray, min_d: float, min_a: float) -> boo
 class Recogniser:
     """Stateful recognition, fed one scan at a time (online use) or a whole stream."""
 
-    def __init__(self, grids: list[OccupancyGrid], params: RunParams) -> None:
+    def __init__(
+        self, grids: list[OccupancyGrid], params: RunParams, keep_history: bool = True
+    ) -> None:
+        """``keep_history`` False keeps no per-update records (bounded memory on long streams)."""
         if not grids:
             raise MaprecogError("no candidate maps given")
         self.grids = grids
@@ -112,7 +116,10 @@ class Recogniser:
         self.geometry = None
         self.last_odom: np.ndarray | None = None
         self.history: list[StepRecord] = []
+        self.keep_history = keep_history
+        self.updates = 0
         self.scans = 0
+        self.blind_updates = 0  # updates whose scan had no valid beam (all no-return)
         self.pool = ThreadPoolExecutor(_thread_count(params.threads, len(grids)))
         # Sensor scoring of big clouds is split over all cores, so a lone or
         # dominant map (a campus among rooms) does not leave cores idle.
@@ -168,13 +175,16 @@ class Recogniser:
         ):
             return None
         laser = LaserFrame.build(scan.ranges, scan.geometry, a)
+        if laser.valid_x.size == 0:
+            self.blind_updates += 1
         old = self.last_odom
         steps = list(self.pool.map(lambda flt: flt.update(old, odom, laser), self.filters))
         self.last_odom = odom
         self._last_steps = steps
-        return self._record(steps, scan, index)
+        return self._record(steps, scan, index, blind=laser.valid_x.size == 0)
 
-    def _record(self, steps: list[FilterStep], scan: Scan, index: int) -> StepRecord:
+    def _record(self, steps: list[FilterStep], scan: Scan, index: int, blind: bool) -> StepRecord:
+        """Fold one update into the belief; a blind scan (no valid beam) leaves it as it is."""
         b = self.params.belief
         per_map = {}
         logs = np.empty(len(steps))
@@ -186,6 +196,11 @@ class Recogniser:
             per_map[name] = MapStep(
                 f, norm, st.particles, float(logs[i]), st.log_evidence, st.fit, st.bins
             )
+        if blind:
+            # No return at all is a sensor problem more often than open space: it
+            # must not move the belief or count as explaining the scan.
+            logs[:] = 0.0
+            fits[:] = -math.inf
         probs = self.tracker.update(logs, fits)
         record = StepRecord(
             step=self.tracker.updates,
@@ -193,8 +208,11 @@ class Recogniser:
             scan_index=index,
             beliefs={n: float(p) for n, p in zip(self.names, probs, strict=True)},
             maps=per_map,
+            blind=blind,
         )
-        self.history.append(record)
+        self.updates += 1
+        if self.keep_history:
+            self.history.append(record)
         return record
 
     @property
@@ -206,12 +224,29 @@ class Recogniser:
     def decided_at(self) -> int | None:
         return self.tracker.decided_at
 
+    def observations(self) -> list[str]:
+        """Warnings about the input the run could not help: no motion, no returns."""
+        notes = []
+        if self.scans and self.updates <= 1:
+            a = self.params.amcl
+            notes.append(
+                f"the robot never moved more than update_min_d = {a.update_min_d} m or turned "
+                f"more than update_min_a = {a.update_min_a:.3f} rad in {self.scans} scans, so "
+                "no filter update followed the first scan"
+            )
+        if self.blind_updates:
+            notes.append(
+                f"{self.blind_updates} of {self.updates} filter updates had a scan with no "
+                "valid beam (every reading no-return); they left the belief as it was"
+            )
+        return notes
+
     def result(self, interrupted: bool = False, warnings: list[str] | None = None) -> Recognition:
         probs = self.tracker.probabilities
         beliefs = {n: float(p) for n, p in zip(self.names, probs, strict=True)}
         winner = None
         pose = None
-        if self.history:
+        if self.updates:
             best = int(np.argmax(probs))
             winner = self.names[best]
             if self._last_steps is not None:
@@ -221,7 +256,7 @@ class Recogniser:
             beliefs=beliefs,
             decided=self.decided_at is not None,
             steps=self.decided_at,
-            updates=len(self.history),
+            updates=self.updates,
             scans=self.scans,
             winner=winner,
             pose=pose,
@@ -248,13 +283,17 @@ def recognise(
     scans: Iterable[Scan],
     params: RunParams | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
+    keep_history: bool = True,
 ) -> Recognition:
     """Run recognition over a scan stream; stop early once decided (unless --no-stop).
+
+    ``keep_history`` False leaves ``history`` empty, so memory stays bounded on an
+    endless stream (``on_step`` still sees every update).
 
     A stream cut off in the middle of its last row (a live pipe that was closed)
     ends the run with the results so far and a warning; Ctrl-C does the same.
     """
-    recogniser = Recogniser(grids, params or RunParams())
+    recogniser = Recogniser(grids, params or RunParams(), keep_history)
     interrupted = False
     warnings = []
     try:
@@ -270,7 +309,7 @@ def recognise(
         interrupted = True
     finally:
         recogniser.close()
-    return recogniser.result(interrupted=interrupted, warnings=warnings)
+    return recogniser.result(interrupted=interrupted, warnings=warnings + recogniser.observations())
 
 
 @dataclass(frozen=True)
@@ -314,5 +353,5 @@ def cloud_at(
     finally:
         recogniser.close()
     raise MaprecogError(
-        f"the log has only {len(recogniser.history)} filter updates, fewer than step {step}"
+        f"the log has only {recogniser.updates} filter updates, fewer than step {step}"
     )

@@ -34,6 +34,7 @@ def step_to_dict(record: StepRecord) -> dict:
         "step": record.step,
         "stamp": record.stamp,
         "scan": record.scan_index,
+        "blind": record.blind,
         "beliefs": dict(record.beliefs),
         "maps": {
             name: {
@@ -94,8 +95,8 @@ def format_text(result: Recognition) -> str:
         lines.append(f"{rank:>4}  {name:<{width}}  {b:.4f}")
     if result.decided:
         verdict = f"decided on {result.winner} after {result.steps} filter updates"
-    elif result.updates == 0:
-        verdict = "undecided: the robot never moved enough for a filter update"
+    elif result.updates <= 1:
+        verdict = "undecided: the robot never moved far enough for a second filter update"
     else:
         verdict = (
             f"undecided after {result.updates} filter updates "

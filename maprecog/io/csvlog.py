@@ -42,18 +42,21 @@ class TruncatedRowError(ScanLogError):
 def read_csv_log(source: ScanSource, options=None) -> Iterator[Scan]:
     """Yield the scans of a CSV v1 log from a path or an open (text or binary) handle.
 
-    ``options`` (the registry's ReaderOptions) is accepted for a uniform reader
-    signature; CSV needs none.
+    ``options`` (the registry's ReaderOptions): when its ``on_bad_row`` is set, a
+    garbled row (wrong field count, a bad number, a stamp out of order) is passed
+    to it as a ScanLogError and skipped instead of ending the log; a live stream
+    uses this so that one broken line does not stop a robot's run.
 
     A handle is read line by line and never closed here; a path is opened and
     closed by the iterator. Errors are raised while iterating.
     """
+    on_bad_row = getattr(options, "on_bad_row", None)
     if isinstance(source, (str, os.PathLike)):
-        yield from _read_path(source)
+        yield from _read_path(source, on_bad_row)
     else:
         name = getattr(source, "name", None)
         name = name if isinstance(name, str) else STDIN_NAME
-        yield from _parse(_handle_lines(source, name), name)
+        yield from _parse(_handle_lines(source, name), name, on_bad_row)
 
 
 def write_csv_log(
@@ -79,7 +82,7 @@ def write_csv_log(
 # --- reading -----------------------------------------------------------------------------------
 
 
-def _read_path(path: str | os.PathLike[str]) -> Iterator[Scan]:
+def _read_path(path: str | os.PathLike[str], on_bad_row=None) -> Iterator[Scan]:
     name = os.fspath(path)
     try:
         handle = open(path, "rb")
@@ -90,7 +93,7 @@ def _read_path(path: str | os.PathLike[str]) -> Iterator[Scan]:
     except OSError as err:
         raise ScanLogError(f"cannot open scan log ({err.strerror})", path=name) from err
     with handle:
-        yield from _parse(_handle_lines(handle, name), name)
+        yield from _parse(_handle_lines(handle, name), name, on_bad_row)
 
 
 def _handle_lines(handle: IO, name: str) -> Iterator[tuple[int, str]]:
@@ -206,11 +209,14 @@ def _all_or_none(columns: tuple[str, ...], seen: set[str], what: str, name: str,
     return bool(present)
 
 
-def _parse(lines: Iterator[tuple[int, str]], name: str) -> Iterator[Scan]:
-    """Turn numbered lines into scans, checking every rule of the format."""
+def _parse(lines: Iterator[tuple[int, str]], name: str, on_bad_row=None) -> Iterator[Scan]:
+    """Turn numbered lines into scans, checking every rule of the format.
+
+    With ``on_bad_row``, a row that breaks a rule of its own (not the header,
+    not the laser geometry) is reported to it and skipped.
+    """
     layout: _Layout | None = None
-    geometry: ScanGeometry | None = None
-    previous_stamp = -math.inf
+    state = _ParseState()
     count = 0
     for number, line in lines:
         if line.startswith("#") or not line.strip():
@@ -218,55 +224,94 @@ def _parse(lines: Iterator[tuple[int, str]], name: str) -> Iterator[Scan]:
         if layout is None:
             layout = _Layout(line, name, number)
             continue
-        fields = line.rstrip("\r\n").split(",")
-        if len(fields) != layout.n_fields:
-            if len(fields) < layout.n_fields and not line.endswith("\n"):
-                raise TruncatedRowError(
-                    f"last row is cut off ({len(fields)} of {layout.n_fields} fields, no "
-                    "newline); the log ended in the middle of a row",
-                    path=name,
-                    line=number,
-                )
-            raise ScanLogError(
-                f"row has {len(fields)} fields but the header has {layout.n_fields}; every row "
-                "needs one field per header column",
+        try:
+            scan = _row(line, number, layout, state, name)
+        except TruncatedRowError:
+            raise
+        except _RowError as err:
+            if on_bad_row is None:
+                raise err.error from None
+            on_bad_row(err.error)
+            continue
+        yield scan
+        count += 1
+    if count == 0:
+        what = "only a header" if layout is not None else "no header (empty or only comments)"
+        raise ScanLogError(f"contains no scans ({what}); a scan log needs rows of scans", path=name)
+
+
+class _ParseState:
+    """What the rows before this one fixed: the laser geometry and the last stamp."""
+
+    def __init__(self) -> None:
+        self.geometry: ScanGeometry | None = None
+        self.previous_stamp = -math.inf
+
+
+class _RowError(Exception):
+    """A row that breaks a rule of its own; carries the user-facing ScanLogError."""
+
+    def __init__(self, error: ScanLogError) -> None:
+        super().__init__(str(error))
+        self.error = error
+
+
+def _row(line: str, number: int, layout: _Layout, state: _ParseState, name: str) -> Scan:
+    fields = line.rstrip("\r\n").split(",")
+    if len(fields) != layout.n_fields:
+        if len(fields) < layout.n_fields and not line.endswith("\n"):
+            raise TruncatedRowError(
+                f"last row is cut off ({len(fields)} of {layout.n_fields} fields, no "
+                "newline); the log ended in the middle of a row",
                 path=name,
                 line=number,
             )
+        raise _RowError(
+            ScanLogError(
+                f"row has {len(fields)} fields but the header has {layout.n_fields}; every "
+                "row needs one field per header column",
+                path=name,
+                line=number,
+            )
+        )
+    try:
         values = _scalars(fields, layout, name, number)
-        stamp = values[0]
-        if stamp < previous_stamp:
-            raise ScanLogError(
-                f"stamp {stamp!r} is earlier than the previous row's {previous_stamp!r}; "
+        ranges = _ranges(fields, layout, name, number)
+    except ScanLogError as err:
+        raise _RowError(err) from None
+    stamp = values[0]
+    if stamp < state.previous_stamp:
+        raise _RowError(
+            ScanLogError(
+                f"stamp {stamp!r} is earlier than the previous row's {state.previous_stamp!r}; "
                 "rows must be in time order",
                 path=name,
                 line=number,
                 column="stamp",
             )
-        previous_stamp = stamp
-        laser_pose = tuple(values[-3:]) if layout.has_laser_pose else None
-        if geometry is None:
-            geometry = _first_geometry(values, len(layout.range_index), laser_pose, name, number)
-        elif (
-            values[4] != geometry.angle_min
-            or values[5] != geometry.angle_increment
-            or values[6] != geometry.range_min
-            or values[7] != geometry.range_max
-            or laser_pose != geometry.laser_pose
-        ):
-            raise _geometry_change(values, laser_pose, geometry, name, number)
-        yield Scan(
-            stamp=stamp,
-            odom=(values[1], values[2], values[3]),
-            geometry=geometry,
-            ranges=_ranges(fields, layout, name, number),
-            gt=(values[8], values[9], values[10]) if layout.has_gt else None,
-            line=number,
         )
-        count += 1
-    if count == 0:
-        what = "only a header" if layout is not None else "no header (empty or only comments)"
-        raise ScanLogError(f"contains no scans ({what}); a scan log needs rows of scans", path=name)
+    laser_pose = tuple(values[-3:]) if layout.has_laser_pose else None
+    geometry = state.geometry
+    if geometry is None:
+        geometry = _first_geometry(values, len(layout.range_index), laser_pose, name, number)
+        state.geometry = geometry
+    elif (
+        values[4] != geometry.angle_min
+        or values[5] != geometry.angle_increment
+        or values[6] != geometry.range_min
+        or values[7] != geometry.range_max
+        or laser_pose != geometry.laser_pose
+    ):
+        raise _geometry_change(values, laser_pose, geometry, name, number)
+    state.previous_stamp = stamp
+    return Scan(
+        stamp=stamp,
+        odom=(values[1], values[2], values[3]),
+        geometry=geometry,
+        ranges=ranges,
+        gt=(values[8], values[9], values[10]) if layout.has_gt else None,
+        line=number,
+    )
 
 
 def _scalars(fields: list[str], layout: _Layout, name: str, number: int) -> list[float]:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import gzip
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from importlib import import_module
 from pathlib import Path
@@ -34,6 +34,8 @@ class ReaderOptions:
     odom_topic: str | None = None  # None: the only nav_msgs/Odometry topic, else /tf
     odom_frame: str = "odom"
     base_frame: str = "base_link"
+    # CSV: called with each garbled row's error, which is then skipped (live streams).
+    on_bad_row: Callable[[ScanLogError], None] | None = None
 
 
 class ScanFormat(NamedTuple):

@@ -122,6 +122,8 @@ def read_authors_folder(folder: str | os.PathLike[str]) -> Iterator[RecordedUpda
 def read_recorded_run(path: str | os.PathLike[str], particle_topic=None, pose_topic="/amcl_pose"):
     """A recorded run from the authors' folder layout or from a ROS bag."""
     path = Path(path)
+    if not path.exists():
+        raise ScanLogError("no such recorded run (a folder or a ROS bag)", path=path)
     if path.is_dir() and not (path / "metadata.yaml").is_file():
         return read_authors_folder(path)
     from maprecog.io.rosbag import read_amcl_run

@@ -292,3 +292,61 @@ def test_motion_keeps_poses_finite_and_yaw_wrapped(dx, dy, dyaw, alpha, seed):
     )
     assert np.all(np.isfinite(px)) and np.all(np.isfinite(py))
     assert np.all(np.abs(pt) <= np.pi + 1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(arrays(np.float64, st.integers(1, 200), elements=st.floats(-1e6, 1e6)))
+def test_reweight_keeps_weights_finite_and_normalised(loglik):
+    n = loglik.size
+    w = np.full(n, 1.0 / n)
+    evidence = sensor.reweight(w, loglik.copy(), n)
+    assert np.isfinite(evidence)
+    assert np.all(np.isfinite(w)) and np.all(w >= 0.0)
+    assert w.sum() == pytest.approx(1.0, rel=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    arrays(np.float64, 16, elements=st.floats(-1e4, 1e4)),
+    arrays(np.float64, 16, elements=st.floats(-1e4, 1e4)),
+    arrays(np.float64, 16, elements=st.floats(-1e4, 1e4)),
+    arrays(np.float64, 8, elements=st.floats(0.0, 200.0)),
+)
+def test_sensor_models_give_finite_scores_anywhere(px, py, pt, ranges):
+    blocking = np.zeros((30, 40), dtype=np.uint8)
+    blocking[[0, -1], :] = 1
+    blocking[:, [0, -1]] = 1
+    block = field.cell_distances(blocking)
+    bearings = np.linspace(-1.5, 1.5, ranges.size)
+    obs = np.minimum(ranges, 100.0)
+    out = np.empty(16)
+    for product in (False, True):
+        sensor.beam(
+            px,
+            py,
+            pt,
+            16,
+            0.0,
+            0.0,
+            0.0,
+            np.cos(bearings),
+            np.sin(bearings),
+            obs,
+            block,
+            0.05,
+            100.0,
+            0.95,
+            0.05,
+            0.05,
+            0.05,
+            0.2,
+            0.1,
+            product,
+            out,
+        )
+        assert np.all(np.isfinite(out))
+    dist = field.distance_field(blocking, 0.05, 2.0)
+    score = sensor.score_table(dist, 0.95, 0.05, 0.2, 100.0, 0)
+    bx, by = obs * np.cos(bearings) / 0.05, obs * np.sin(bearings) / 0.05
+    sensor.likelihood_field(px, py, pt, 16, bx, by, score, 20.0, 1e-9, out)
+    assert np.all(np.isfinite(out))

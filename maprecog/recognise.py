@@ -168,7 +168,9 @@ class Recogniser:
             )
         index = self.scans
         self.scans += 1
-        odom = np.array(scan.odom, dtype=np.float64)
+        # Odometry at 1e-9 m / rad: a pose that went through a quaternion (a bag)
+        # comes back a bit off in its last digit, and must give the CSV's run.
+        odom = np.round(np.array(scan.odom, dtype=np.float64), 9)
         a = self.params.amcl
         if self.last_odom is not None and not _moved(
             self.last_odom, odom, a.update_min_d, a.update_min_a

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from maprecog_cli.main import cli
 
 from maprecog.config import RunParams
-from maprecog.io.csvlog import read_csv_log
+from maprecog.io.csvlog import read_csv_log, write_csv_log
 from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans
 from maprecog.io.rosbag import write_rosbag
@@ -60,3 +60,18 @@ def test_bag_made_from_a_log_runs_like_the_log(radish, tmp_path, version, storag
     from_csv = _outcome(grids, iter(scans))
     assert from_bag == from_csv
     assert from_csv[1]
+
+
+def test_bag_and_csv_of_one_log_give_byte_identical_json(radish, tmp_path):
+    scans = list(itertools.islice(read_csv_log(radish / "intel" / "log.csv"), SCANS_FOR_BAGS))
+    csv = tmp_path / "intel.csv"
+    write_csv_log(csv, scans)
+    bag = tmp_path / "intel_bag"
+    write_rosbag(bag, scans, version=2, storage="mcap", laser_pose=None)
+    maps = str(radish / "intel" / "rooms" / "maps")
+    outs = [
+        CliRunner().invoke(cli, ["run", "--maps", maps, "--scans", str(log), "--json"])
+        for log in (csv, bag)
+    ]
+    assert outs[0].exit_code == outs[1].exit_code == 0
+    assert outs[0].output == outs[1].output

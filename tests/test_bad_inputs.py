@@ -275,6 +275,24 @@ def _cases(tmp: Path) -> dict[str, tuple[list[str], str]]:
             ],
             "fewer than step",
         ),
+        "output folder missing": (
+            ["run", "--maps", MAPS, "--scans", str(STUDY), "-o", str(tmp / "no" / "out.json")],
+            "the folder to write into does not exist",
+        ),
+        "plot folder missing": (
+            [
+                "render",
+                "--map",
+                STUDY_MAP,
+                "--scans",
+                str(STUDY),
+                "--step",
+                "1",
+                "-o",
+                str(tmp / "no" / "cloud.png"),
+            ],
+            "no/cloud.png",
+        ),
         "replay missing run": (["replay", "--maps", MAPS, f"study={tmp / 'norun'}"], "norun"),
     }
     return cases

@@ -14,6 +14,8 @@ from maprecog_cli.options import (
     belief_options,
     build_run_params,
     format_options,
+    json_file_options,
+    maps_option,
     progress_bar,
     reader_options,
 )
@@ -23,14 +25,7 @@ from maprecog.config import LIKELIHOODS
 
 
 @click.command()
-@click.option(
-    "--maps",
-    "map_paths",
-    multiple=True,
-    required=True,
-    metavar="PATH",
-    help="Folder of map_server YAML maps or a YAML file; repeatable.",
-)
+@maps_option
 @click.option(
     "--scans",
     "scan_paths",
@@ -62,14 +57,7 @@ from maprecog.config import LIKELIHOODS
     default=0,
     help="Logs run at once, in separate processes (0: one per core).",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON document (see README).")
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False),
-    default=None,
-    help="Write the result to this file (atomically) instead of stdout.",
-)
+@json_file_options
 @click.option(
     "--plots",
     "plot_dir",

@@ -19,6 +19,26 @@ def _compose(*decorators):
     return apply
 
 
+maps_option = click.option(
+    "--maps",
+    "map_paths",
+    multiple=True,
+    required=True,
+    metavar="PATH",
+    help="Folder of map_server YAML maps (every *.yaml is a candidate) or a YAML file; repeatable.",
+)
+
+json_file_options = _compose(
+    click.option("--json", "as_json", is_flag=True, help="Print one JSON document (see README)."),
+    click.option(
+        "-o",
+        "--output",
+        type=click.Path(dir_okay=False),
+        default=None,
+        help="Write the result to this file (atomically) instead of stdout.",
+    ),
+)
+
 format_options = _compose(
     click.option(
         "--format",
@@ -176,18 +196,11 @@ belief_options = _compose(
 )
 
 output_options = _compose(
-    click.option("--json", "as_json", is_flag=True, help="Print one JSON document (see README)."),
+    json_file_options,
     click.option(
         "--jsonl",
         is_flag=True,
         help="Print one JSON line per filter update as it happens, then the result.",
-    ),
-    click.option(
-        "-o",
-        "--output",
-        type=click.Path(dir_okay=False),
-        default=None,
-        help="Write the result to this file (atomically) instead of stdout.",
     ),
     click.option(
         "--progress/--no-progress",

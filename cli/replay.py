@@ -6,20 +6,14 @@ from pathlib import Path
 
 import click
 from maprecog_cli.common import DataError, reports_errors
+from maprecog_cli.options import json_file_options, maps_option
 from maprecog_cli.run import write_result
 
 from maprecog.config import COV_NORMS
 
 
 @click.command()
-@click.option(
-    "--maps",
-    "map_paths",
-    multiple=True,
-    required=True,
-    metavar="PATH",
-    help="Folder of map_server YAML maps or a YAML file; repeatable.",
-)
+@maps_option
 @click.argument("runs", nargs=-1, required=True, metavar="RUN...")
 @click.option(
     "--likelihood",
@@ -54,14 +48,7 @@ from maprecog.config import COV_NORMS
     show_default=True,
     help="Bags: the geometry_msgs/PoseWithCovarianceStamped topic.",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON document (as `run`).")
-@click.option(
-    "-o",
-    "--output",
-    type=click.Path(dir_okay=False),
-    default=None,
-    help="Write the result to this file (atomically) instead of stdout.",
-)
+@json_file_options
 @reports_errors
 def replay(
     map_paths,

@@ -12,6 +12,7 @@ from maprecog_cli.options import (
     belief_options,
     build_run_params,
     likelihood_option,
+    maps_option,
     output_options,
     progress_bar,
     reader_options,
@@ -20,14 +21,7 @@ from maprecog_cli.options import (
 
 
 @click.command()
-@click.option(
-    "--maps",
-    "map_paths",
-    multiple=True,
-    required=True,
-    metavar="PATH",
-    help="Folder of map_server YAML maps (every *.yaml is a candidate) or a YAML file; repeatable.",
-)
+@maps_option
 @scan_options
 @amcl_options
 @likelihood_option

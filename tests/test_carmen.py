@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from maprecog.errors import ScanLogError
 from maprecog.io.carmen import looks_like_carmen, read_carmen_log
@@ -259,3 +261,22 @@ def test_cli_reports_a_short_laser_line_in_one_line(tmp_path):
     assert out.exit_code == 2
     assert f"{log}:2:" in out.output and "Traceback" not in out.output
     assert not (tmp_path / "out.csv").exists()
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(st.data())
+def test_corrupted_logs_give_scans_or_a_scan_log_error_only(tmp_path, data):
+    text = CORRECTED_LOG + PLAIN_LOG
+    position = data.draw(st.integers(0, len(text) - 1))
+    junk = data.draw(st.text(alphabet="0123456789 .-eEnaFLASERODOM#\n", max_size=12))
+    cut = data.draw(st.booleans())
+    broken = text[:position] + junk + ("" if cut else text[position + 1 :])
+    path = write(tmp_path, broken, "fuzz.log")
+    try:
+        scans = list(read_carmen_log(path))
+    except ScanLogError as err:
+        assert "fuzz.log" in str(err) and "\n" not in str(err)
+        return
+    assert all(np.isfinite(s.odom).all() for s in scans)

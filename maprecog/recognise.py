@@ -117,7 +117,6 @@ class Recogniser:
         self.last_odom: np.ndarray | None = None
         self.history: list[StepRecord] = []
         self.keep_history = keep_history
-        self.updates = 0
         self.scans = 0
         self.blind_updates = 0  # updates whose scan had no valid beam (all no-return)
         self.pool = ThreadPoolExecutor(_thread_count(params.threads, len(grids)))
@@ -212,10 +211,14 @@ class Recogniser:
             maps=per_map,
             blind=blind,
         )
-        self.updates += 1
         if self.keep_history:
             self.history.append(record)
         return record
+
+    @property
+    def updates(self) -> int:
+        """Filter updates so far (the history may not be kept)."""
+        return self.tracker.updates
 
     @property
     def finished(self) -> bool:

@@ -70,6 +70,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from maprecog.errors import ScanLogError
+from maprecog.io.logfile import open_log_file
 from maprecog.scans import Scan, ScanGeometry
 
 FRONT_LASERS = ("FLASER", "ROBOTLASER1")
@@ -157,14 +158,7 @@ class _Reading:
 
 def _lines(path: str) -> Iterator[tuple[int, str]]:
     """(line number, text) of the file, gunzipped when it starts with the gzip magic bytes."""
-    try:
-        raw = open(path, "rb")
-    except FileNotFoundError as err:
-        raise ScanLogError("scan log not found; check the path", path=path) from err
-    except IsADirectoryError as err:
-        raise ScanLogError("is a folder, not a scan log file", path=path) from err
-    except OSError as err:
-        raise ScanLogError(f"cannot open scan log ({err.strerror})", path=path) from err
+    raw = open_log_file(path)
     number = 0
     with raw:
         try:

@@ -19,6 +19,7 @@ import numpy as np
 
 from maprecog.errors import ScanLogError
 from maprecog.io.atomic import atomic_write
+from maprecog.io.logfile import open_log_file
 from maprecog.scans import Scan, ScanGeometry
 
 POSE_COLUMNS = ("stamp", "odom_x", "odom_y", "odom_theta")
@@ -84,15 +85,7 @@ def write_csv_log(
 
 def _read_path(path: str | os.PathLike[str], on_bad_row=None) -> Iterator[Scan]:
     name = os.fspath(path)
-    try:
-        handle = open(path, "rb")
-    except FileNotFoundError as err:
-        raise ScanLogError("scan log not found; check the path", path=name) from err
-    except IsADirectoryError as err:
-        raise ScanLogError("is a folder, not a scan log file", path=name) from err
-    except OSError as err:
-        raise ScanLogError(f"cannot open scan log ({err.strerror})", path=name) from err
-    with handle:
+    with open_log_file(name) as handle:
         yield from _parse(_handle_lines(handle, name), name, on_bad_row)
 
 

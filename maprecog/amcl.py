@@ -21,9 +21,9 @@ from maprecog.grid import OccupancyGrid
 from maprecog.kernels import field, motion, resample, sensor, stats
 from maprecog.scans import ScanGeometry
 
-# Particles on which the map evidence is scored with the beam model.
 # Fewest particles worth a chunk of their own on another thread.
 MIN_CHUNK = 1000
+# Particles on which the map evidence is scored with the beam model.
 EVIDENCE_SAMPLES = 256
 
 

@@ -22,6 +22,9 @@ LIKELIHOODS = ("full", "covariance", "invalid", "evidence")
 COV_NORMS = ("diag", "frobenius", "trace", "det")
 # Hard cap on one map's particles (about 200 MB of buffers).
 PARTICLE_LIMIT = 2_000_000
+# Free area (m^2, about a room) up to which the global start keeps particles_per_m2;
+# bigger maps get particles_per_m2 * PARTICLE_REFERENCE_AREA * (area / it) ** particle_area_exponent.
+PARTICLE_REFERENCE_AREA = 100.0
 
 # nav2 names its motion models by plugin class; accept those spellings too.
 _MOTION_ALIASES = {
@@ -87,8 +90,11 @@ class AmclParams:
     min_particles: int = 500
     max_particles: int = 2000
     # maprecog's extension: the global start and the KLD bound of a map get at
-    # least this many particles per square metre of free space (0: nav2's fixed count).
-    particles_per_m2: float = 20.0
+    # least this many particles per square metre of free space on maps up to
+    # PARTICLE_REFERENCE_AREA, growing as area ** particle_area_exponent beyond it
+    # (particles_per_m2 0: nav2's fixed count; see particle_budget).
+    particles_per_m2: float = 100.0
+    particle_area_exponent: float = 0.7
     pf_err: float = 0.05
     pf_z: float = 0.99
     resample_interval: int = 1
@@ -154,6 +160,10 @@ class AmclParams:
             _finite(self.particles_per_m2) and self.particles_per_m2 >= 0,
             "particles_per_m2 must be a finite number >= 0",
         )
+        _check(
+            _finite(self.particle_area_exponent) and 0 <= self.particle_area_exponent <= 1,
+            "particle_area_exponent must be a number in [0, 1]",
+        )
         _check(0 < self.pf_err < 1, "pf_err must be in (0, 1)")
         _check(0.5 <= self.pf_z < 1, "pf_z must be a probability in [0.5, 1) (see README: pf_z)")
         _check(
@@ -175,8 +185,15 @@ class AmclParams:
         return NormalDist().inv_cdf(self.pf_z)
 
     def particle_budget(self, free_area: float) -> int:
-        """Particles of a global start on a map with ``free_area`` m^2 of free space."""
-        scaled = math.ceil(self.particles_per_m2 * free_area)
+        """Particles of a global start on a map with ``free_area`` m^2 of free space.
+
+        ``particles_per_m2`` on a room-sized map; a bigger map gets more particles
+        but a lower density (exponent < 1), since cost grows with the count while
+        the filter mainly needs a few particles near every distinct place.
+        """
+        ref = PARTICLE_REFERENCE_AREA
+        area = free_area if free_area <= ref else ref * (free_area / ref) ** self.particle_area_exponent
+        scaled = math.ceil(self.particles_per_m2 * area)
         return int(min(max(self.max_particles, scaled), PARTICLE_LIMIT))
 
     def replace(self, **changes) -> AmclParams:

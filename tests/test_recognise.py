@@ -90,3 +90,16 @@ def test_robot_that_never_moves_gets_one_update_and_no_decision():
     result = recognise(grids, [first] * 30, RunParams(amcl=AmclParams()))
     assert result.updates == 1
     assert not result.decided and result.steps is None
+
+
+def test_particle_budget_keeps_the_density_on_rooms_and_grows_sublinearly_beyond():
+    params = AmclParams(max_particles=2000, particles_per_m2=100.0, particle_area_exponent=0.7)
+    assert params.particle_budget(10.0) == 2000  # never below max_particles
+    assert params.particle_budget(50.0) == 5000
+    assert params.particle_budget(100.0) == 10_000
+    # Ten times the area beyond the reference: 10 ** 0.7 times the particles.
+    assert params.particle_budget(1000.0) == math.ceil(10_000 * 10**0.7)
+    linear = params.replace(particle_area_exponent=1.0)
+    assert linear.particle_budget(1000.0) == 100_000
+    assert params.replace(particles_per_m2=0.0).particle_budget(1e6) == 2000
+    assert params.particle_budget(1e9) == 2_000_000  # the hard cap

@@ -18,11 +18,13 @@ import numpy as np
 from maprecog.config import AmclParams
 from maprecog.errors import MapError
 from maprecog.grid import OccupancyGrid
-from maprecog.kernels import field, motion, resample, sensor, stats
+from maprecog.kernels import field, motion, resample, rng, sensor, stats
 from maprecog.scans import ScanGeometry
 
-# Fewest particles worth a chunk of their own on another thread.
+# Fewest particles worth a chunk of their own on another thread: for the
+# likelihood field and the motion model, and for ray casting (60 rays each).
 MIN_CHUNK = 1000
+MIN_BEAM_CHUNK = 64
 # Particles on which the map evidence is scored with the beam model.
 EVIDENCE_SAMPLES = 256
 
@@ -203,35 +205,7 @@ class MapFilter:
         p = self.params
         n = self.n
         if odom_old is not None:
-            if p.robot_model_type == "differential":
-                motion.sample_differential(
-                    self.x,
-                    self.y,
-                    self.t,
-                    n,
-                    odom_old,
-                    odom_new,
-                    p.alpha1,
-                    p.alpha2,
-                    p.alpha3,
-                    p.alpha4,
-                    self.state,
-                )
-            else:
-                motion.sample_omnidirectional(
-                    self.x,
-                    self.y,
-                    self.t,
-                    n,
-                    odom_old,
-                    odom_new,
-                    p.alpha1,
-                    p.alpha2,
-                    p.alpha3,
-                    p.alpha4,
-                    p.alpha5,
-                    self.state,
-                )
+            self._move(odom_old, odom_new, n)
         self._score(laser, n)
         filter_evidence = sensor.reweight(self.w, self.loglik, n)
         map_evidence, fit = self._beam_evidence(laser, n, filter_evidence)
@@ -268,6 +242,29 @@ class MapFilter:
             covariance=cov,
         )
 
+    def _move(self, odom_old: np.ndarray, odom_new: np.ndarray, n: int) -> None:
+        """Sample the motion model for every particle, in chunks across the pool if there is one.
+
+        Every particle takes the same number of draws, so each chunk starts the
+        generator where a single pass would have reached its first particle.
+        """
+        p = self.params
+        if p.robot_model_type == "differential":
+            alphas = (p.alpha1, p.alpha2, p.alpha3, p.alpha4)
+            sample, draws = motion.sample_differential, motion.differential_draws
+        else:
+            alphas = (p.alpha1, p.alpha2, p.alpha3, p.alpha4, p.alpha5)
+            sample, draws = motion.sample_omnidirectional, motion.omnidirectional_draws
+        per_particle = int(draws(odom_old, odom_new, *alphas))
+        state = self.state
+
+        def move(a: int, b: int) -> None:
+            start = rng.skipped(state, a * per_particle)
+            sample(self.x[a:b], self.y[a:b], self.t[a:b], b - a, odom_old, odom_new, *alphas, start)
+
+        self._in_chunks(n, move)
+        self.state = rng.skipped(state, n * per_particle)
+
     def _beam_evidence(
         self, laser: LaserFrame, n: int, filter_evidence: float
     ) -> tuple[float, float]:
@@ -290,7 +287,19 @@ class MapFilter:
         self._ex[:k] = self.x[index]
         self._ey[:k] = self.y[index]
         self._et[:k] = self.t[index]
-        self._beam(laser, self._ex, self._ey, self._et, k, self._eloglik, True)
+        self._in_chunks(
+            k,
+            lambda a, b: self._beam(
+                laser,
+                self._ex[a:b],
+                self._ey[a:b],
+                self._et[a:b],
+                b - a,
+                self._eloglik[a:b],
+                True,
+            ),
+            MIN_BEAM_CHUNK,
+        )
         fit = float(self._eloglik[:k].max()) / laser.ranges.size
         ratios = self._eloglik[:k] * self.evidence_temperature - self.loglik[index]
         top = float(ratios.max())
@@ -333,6 +342,7 @@ class MapFilter:
                 lambda a, b: self._beam(
                     laser, self.x[a:b], self.y[a:b], self.t[a:b], b - a, self.loglik[a:b]
                 ),
+                MIN_BEAM_CHUNK,
             )
             return
         bx = laser.valid_x * inv
@@ -374,17 +384,18 @@ class MapFilter:
                 self.loglik,
             )
 
-    def _in_chunks(self, n: int, score) -> None:
+    def _in_chunks(self, n: int, score, min_chunk: int = MIN_CHUNK) -> None:
         """Run ``score(a, b)`` over particles a..b-1, split across the chunk pool if there is one.
 
-        Only per-particle kernels without random draws are split, so the result
+        Only per-particle kernels whose result does not depend on where a chunk
+        starts are split (see :meth:`_move` for the random draws), so the result
         is the same for any number of chunks.
         """
         chunks = self.chunks
-        if chunks is None or n < 2 * MIN_CHUNK:
+        if chunks is None or n < 2 * min_chunk:
             score(0, n)
             return
-        count = min(chunks[1], n // MIN_CHUNK)
+        count = min(chunks[1], n // min_chunk)
         bounds = [n * k // count for k in range(count + 1)]
         list(chunks[0].map(lambda k: score(bounds[k], bounds[k + 1]), range(count)))
 

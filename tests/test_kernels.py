@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from maprecog.kernels import field, motion, resample, sensor, stats
+from maprecog.kernels import field, motion, resample, rng, sensor, stats
 
 
 def _state(seed: int = 1) -> np.ndarray:
@@ -204,6 +204,37 @@ def test_motion_without_noise_applies_the_odometry_increment_in_each_particle_fr
     assert py[1] == pytest.approx(2.0 + 0.5 * math.cos(heading))
     motion.sample_omnidirectional(px, py, pt, 2, new, new, 0.0, 0.0, 0.0, 0.0, 0.0, _state())
     assert px[1] == pytest.approx(1.0 - 0.5 * math.sin(heading))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.integers(0, 60), min_size=1, max_size=4),
+    st.tuples(*[st.floats(-0.5, 0.5)] * 3),
+    st.sampled_from([(0.02, 0.02, 0.02, 0.02, 0.2), (0.0, 0.0, 0.04, 0.0, 0.0), (0.0,) * 5]),
+    st.booleans(),
+)
+def test_motion_in_chunks_draws_what_one_pass_draws(cuts, step, alphas, omni):
+    """Each chunk starts the generator at rng.skipped(state, first * draws): same particles."""
+    n = 61
+    start = np.random.default_rng(0).uniform(-1, 1, (3, n))
+    old, new = np.zeros(3), np.array(step)
+    if omni:
+        sample, draws = motion.sample_omnidirectional, motion.omnidirectional_draws(old, new, *alphas)
+        args = alphas
+    else:
+        sample, draws = motion.sample_differential, motion.differential_draws(old, new, *alphas[:4])
+        args = alphas[:4]
+    seed = 7
+    whole = start.copy()
+    state = _state(seed)
+    sample(whole[0], whole[1], whole[2], n, old, new, *args, state)
+    assert state[0] == rng.skipped(_state(seed), n * draws)[0]
+    parts = start.copy()
+    bounds = sorted({0, n, *cuts})
+    for a, b in zip(bounds, bounds[1:]):
+        local = rng.skipped(_state(seed), a * draws)
+        sample(parts[0][a:b], parts[1][a:b], parts[2][a:b], b - a, old, new, *args, local)
+    assert np.array_equal(parts, whole)
 
 
 def test_motion_noise_has_nav2_standard_deviation():

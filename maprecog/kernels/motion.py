@@ -27,9 +27,9 @@ def wrap_angle(a):
     return math.atan2(math.sin(a), math.cos(a))
 
 
-@njit(cache=True, nogil=True)
-def sample_differential(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4, state):
-    """Move particles 0..n-1 by the odometry change old -> new (differential drive)."""
+@njit(cache=True, nogil=True, inline="always")
+def _differential_noise(old, new, alpha1, alpha2, alpha3, alpha4):
+    """(rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2) of the odometry change old -> new."""
     dx = new[0] - old[0]
     dy = new[1] - old[1]
     dyaw = angle_diff(new[2], old[2])
@@ -43,6 +43,24 @@ def sample_differential(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4,
         alpha3 * trans * trans + alpha4 * rot1_noise * rot1_noise + alpha4 * rot2_noise * rot2_noise
     )
     sd_rot2 = math.sqrt(alpha1 * rot2_noise * rot2_noise + alpha2 * trans * trans)
+    return rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2
+
+
+@njit(cache=True, nogil=True)
+def differential_draws(old, new, alpha1, alpha2, alpha3, alpha4):
+    """Random draws :func:`sample_differential` takes per particle for this motion."""
+    _, _, _, sd_rot1, sd_trans, sd_rot2 = _differential_noise(
+        old, new, alpha1, alpha2, alpha3, alpha4
+    )
+    return 2 * ((sd_rot1 > 0.0) + (sd_trans > 0.0) + (sd_rot2 > 0.0))
+
+
+@njit(cache=True, nogil=True)
+def sample_differential(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4, state):
+    """Move particles 0..n-1 by the odometry change old -> new (differential drive)."""
+    rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2 = _differential_noise(
+        old, new, alpha1, alpha2, alpha3, alpha4
+    )
     for j in range(n):
         rot1_hat = angle_diff(rot1, gaussian(state, sd_rot1))
         trans_hat = trans - gaussian(state, sd_trans)
@@ -53,9 +71,9 @@ def sample_differential(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4,
         pt[j] = wrap_angle(heading + rot2_hat)
 
 
-@njit(cache=True, nogil=True)
-def sample_omnidirectional(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4, alpha5, state):
-    """Move particles 0..n-1 by the odometry change old -> new (holonomic base)."""
+@njit(cache=True, nogil=True, inline="always")
+def _omni_noise(old, new, alpha1, alpha2, alpha3, alpha4, alpha5):
+    """(trans, rot, bearing, sd_trans, sd_rot, sd_strafe) of the odometry change old -> new."""
     dx = new[0] - old[0]
     dy = new[1] - old[1]
     rot = angle_diff(new[2], old[2])
@@ -64,6 +82,24 @@ def sample_omnidirectional(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alph
     sd_rot = math.sqrt(alpha4 * rot * rot + alpha2 * trans * trans)
     sd_strafe = math.sqrt(alpha1 * rot * rot + alpha5 * trans * trans)
     bearing = angle_diff(math.atan2(dy, dx), old[2])
+    return trans, rot, bearing, sd_trans, sd_rot, sd_strafe
+
+
+@njit(cache=True, nogil=True)
+def omnidirectional_draws(old, new, alpha1, alpha2, alpha3, alpha4, alpha5):
+    """Random draws :func:`sample_omnidirectional` takes per particle for this motion."""
+    _, _, _, sd_trans, sd_rot, sd_strafe = _omni_noise(
+        old, new, alpha1, alpha2, alpha3, alpha4, alpha5
+    )
+    return 2 * ((sd_trans > 0.0) + (sd_rot > 0.0) + (sd_strafe > 0.0))
+
+
+@njit(cache=True, nogil=True)
+def sample_omnidirectional(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4, alpha5, state):
+    """Move particles 0..n-1 by the odometry change old -> new (holonomic base)."""
+    trans, rot, bearing, sd_trans, sd_rot, sd_strafe = _omni_noise(
+        old, new, alpha1, alpha2, alpha3, alpha4, alpha5
+    )
     for j in range(n):
         heading = bearing + pt[j]
         c = math.cos(heading)

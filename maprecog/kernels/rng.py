@@ -32,6 +32,19 @@ def next_u64(state):
     return z ^ (z >> _S31)
 
 
+@njit(cache=True, nogil=True)
+def skipped(state, draws):
+    """The state ``draws`` calls of :func:`next_u64` after ``state[0]``, as a new array.
+
+    SplitMix64's state only moves by a constant per draw, so a kernel that takes
+    the same number of draws per particle can start at any particle: chunks on
+    other threads then draw exactly the numbers one sequential pass would.
+    """
+    out = np.empty(1, dtype=np.uint64)
+    out[0] = state[0] + np.uint64(draws) * _GOLDEN
+    return out
+
+
 @njit(cache=True, nogil=True, inline="always")
 def uniform(state):
     """Uniform double in [0, 1)."""
@@ -40,7 +53,10 @@ def uniform(state):
 
 @njit(cache=True, nogil=True, inline="always")
 def gaussian(state, sigma):
-    """Normal draw with standard deviation ``sigma`` (Box-Muller, one of the pair)."""
+    """Normal draw with standard deviation ``sigma`` (Box-Muller, one of the pair).
+
+    Takes two uniforms, or none when ``sigma`` is 0.
+    """
     if sigma <= 0.0:
         return 0.0
     u1 = 1.0 - uniform(state)

@@ -211,10 +211,12 @@ def filter_params(model: str, particles: int) -> AmclParams:
     )
 
 
-def make_filter(building: Building, model: str, particles: int, seed: int = 1) -> MapFilter:
+def make_filter(
+    building: Building, model: str, particles: int, seed: int = 1, chunks=None
+) -> MapFilter:
     params = filter_params(model, particles)
     _, range_max = model_range_limits(params, building.scans[0].geometry)
-    flt = MapFilter(building.grid, params, range_max, seed)
+    flt = MapFilter(building.grid, params, range_max, seed, chunks=chunks)
     place_gaussian(
         flt, building.grid, building.start_pose, nav2.INITIAL_SD, np.random.default_rng(seed)
     )
@@ -395,34 +397,53 @@ def kernel_rows(settings: Settings, building: Building) -> list[Row]:
 
 
 def likelihood_field_update_row(settings: Settings, building: Building) -> Row:
-    """Full likelihood-field update at 5,000 x 60, against its sensor kernel alone."""
+    """Full likelihood-field update at 5,000 x 60 on 1 and 2 threads, and what it is made of.
+
+    A maprecog update is AMCL's (motion, sensor, KLD resample, pose and covariance)
+    plus the map evidence (256 particles scored with the beam model), which nav2
+    does not have; the evidence is timed on its own, with the same particles, so
+    the AMCL part can be read off too.
+    """
     particles = 5000
     log(f"2: likelihood-field update, N = {particles}")
-    flt = make_filter(building, "likelihood_field", particles)
-    updates, kernels = [], []
-    old = None
-    for i, scan in enumerate(building.scans):
-        odom = np.array(scan.odom, dtype=np.float64)
-        frame = LaserFrame.build(scan.ranges, scan.geometry, flt.params)
-        start = time.perf_counter()
-        flt.update(old, odom, frame)
-        middle = time.perf_counter()
-        flt._score(frame, flt.n)
-        end = time.perf_counter()
-        old = odom
-        if i >= settings.warmup_scans:
-            updates.append(middle - start)
-            kernels.append(end - middle)
-    update_ms, kernel_ms = median_ms(updates), median_ms(kernels)
+    times: dict[str, list[float]] = {"1": [], "2": [], "evidence 1": [], "evidence 2": []}
+    kernel = []
+    with ThreadPoolExecutor(2) as pool:
+        filters = {
+            "1": make_filter(building, "likelihood_field", particles),
+            "2": make_filter(building, "likelihood_field", particles, chunks=(pool, 2)),
+        }
+        old = None
+        for i, scan in enumerate(building.scans):
+            odom = np.array(scan.odom, dtype=np.float64)
+            for label, flt in filters.items():
+                frame = LaserFrame.build(scan.ranges, scan.geometry, flt.params)
+                start = time.perf_counter()
+                flt.update(old, odom, frame)
+                middle = time.perf_counter()
+                flt._beam_evidence(frame, flt.n, 0.0)
+                end = time.perf_counter()
+                if i >= settings.warmup_scans:
+                    times[label].append(middle - start)
+                    times[f"evidence {label}"].append(end - middle)
+                if label == "1" and i >= settings.warmup_scans:
+                    start = time.perf_counter()
+                    flt._score(frame, flt.n)
+                    kernel.append(time.perf_counter() - start)
+            old = odom
+    ms = {label: median_ms(values) for label, values in times.items()}
+    amcl_1, amcl_2 = ms["1"] - ms["evidence 1"], ms["2"] - ms["evidence 2"]
     return Row(
         2,
         "likelihood-field update (ms)",
         f"N={particles:,}, {MAX_BEAMS} beams, {BUILDING} map",
-        f"update {update_ms:.2f}",
-        f"sensor kernel alone {kernel_ms:.2f}",
-        ratio_text(update_ms, kernel_ms, "update/kernel"),
-        f"{len(updates)} scans; the rest is motion, evidence draws (beam model), "
-        "resample, statistics",
+        f"2 threads {ms['2']:.2f} (AMCL part {amcl_2:.2f})",
+        f"1 thread {ms['1']:.2f} (AMCL part {amcl_1:.2f})",
+        ratio_text(ms["1"], ms["2"], "speed-up"),
+        f"{len(times['1'])} scans; AMCL part = motion, sensor, KLD resample, pose and "
+        f"covariance; the rest is the map evidence (256 beam-model draws: "
+        f"{ms['evidence 1']:.2f} / {ms['evidence 2']:.2f} ms); sensor kernel alone "
+        f"{median_ms(kernel):.2f} ms on 1 thread",
     )
 
 

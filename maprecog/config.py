@@ -23,7 +23,7 @@ COV_NORMS = ("diag", "frobenius", "trace", "det")
 # Hard cap on one map's particles (about 200 MB of buffers).
 PARTICLE_LIMIT = 2_000_000
 # Free area (m^2, about a room) up to which the global start keeps particles_per_m2;
-# bigger maps get particles_per_m2 * PARTICLE_REFERENCE_AREA * (area / it) ** particle_area_exponent.
+# a bigger map gets particles_per_m2 * ref * (area / ref) ** particle_area_exponent.
 PARTICLE_REFERENCE_AREA = 100.0
 
 # nav2 names its motion models by plugin class; accept those spellings too.
@@ -188,11 +188,13 @@ class AmclParams:
         """Particles of a global start on a map with ``free_area`` m^2 of free space.
 
         ``particles_per_m2`` on a room-sized map; a bigger map gets more particles
-        but a lower density (exponent < 1), since cost grows with the count while
-        the filter mainly needs a few particles near every distinct place.
+        at a lower density (exponent < 1), so the cost of a building stays
+        affordable (README, "Particle budget", for the measurements).
         """
         ref = PARTICLE_REFERENCE_AREA
-        area = free_area if free_area <= ref else ref * (free_area / ref) ** self.particle_area_exponent
+        area = free_area
+        if free_area > ref:
+            area = ref * (free_area / ref) ** self.particle_area_exponent
         scaled = math.ceil(self.particles_per_m2 * area)
         return int(min(max(self.max_particles, scaled), PARTICLE_LIMIT))
 

@@ -219,11 +219,11 @@ def test_motion_in_chunks_draws_what_one_pass_draws(cuts, step, alphas, omni):
     start = np.random.default_rng(0).uniform(-1, 1, (3, n))
     old, new = np.zeros(3), np.array(step)
     if omni:
-        sample, draws = motion.sample_omnidirectional, motion.omnidirectional_draws(old, new, *alphas)
-        args = alphas
+        sample, args = motion.sample_omnidirectional, alphas
+        draws = motion.omnidirectional_draws(old, new, *args)
     else:
-        sample, draws = motion.sample_differential, motion.differential_draws(old, new, *alphas[:4])
-        args = alphas[:4]
+        sample, args = motion.sample_differential, alphas[:4]
+        draws = motion.differential_draws(old, new, *args)
     seed = 7
     whole = start.copy()
     state = _state(seed)
@@ -231,7 +231,7 @@ def test_motion_in_chunks_draws_what_one_pass_draws(cuts, step, alphas, omni):
     assert state[0] == rng.skipped(_state(seed), n * draws)[0]
     parts = start.copy()
     bounds = sorted({0, n, *cuts})
-    for a, b in zip(bounds, bounds[1:]):
+    for a, b in zip(bounds, bounds[1:], strict=False):
         local = rng.skipped(_state(seed), a * draws)
         sample(parts[0][a:b], parts[1][a:b], parts[2][a:b], b - a, old, new, *args, local)
     assert np.array_equal(parts, whole)

@@ -122,7 +122,7 @@ def _command_line(ctx: click.Context) -> str:
     show_default=True,
     help="Odometry error: translation fraction, rotation fraction per rad.",
 )
-@click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Random seed.")
 @click.option(
     "-o",
     "--output",

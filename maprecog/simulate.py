@@ -417,6 +417,8 @@ def simulate_log(
         raise ConfigError(f"range noise must be a finite number >= 0, got {range_noise_sd}")
     _check_probability("dropout probability", dropout_prob)
     _check_probability("short-reading probability", short_prob)
+    if not isinstance(rng_seed, int | np.integer) or rng_seed < 0:
+        raise ConfigError(f"seed must be an integer >= 0, got {rng_seed!r}")
     if len(odom_drift) != 2 or not all(math.isfinite(d) and d >= 0.0 for d in odom_drift):
         raise ConfigError(f"odometry drift must be two numbers >= 0, got {tuple(odom_drift)}")
 

@@ -319,6 +319,7 @@ def test_clearance_of_a_path():
         (lambda g: simulate_log(g, [[1.0, 1.0], [2.0, 1.0]], speed=-0.1), "speed must be"),
         (lambda g: simulate_log(g, [[1.0, 1.0], [2.0, 1.0]], dropout_prob=2), "probability"),
         (lambda g: simulate_log(g, [[1.0, 1.0]]), "at least 2 waypoints"),
+        (lambda g: simulate_log(g, [[1.0, 1.0], [2.0, 1.0]], rng_seed=-1), "seed must be"),
         (lambda g: lidar_preset("velodyne"), "unknown lidar 'velodyne'"),
         (lambda g: lidar_preset("lds-01", range_max=0.1), "range_max must be"),
     ],
@@ -394,6 +395,15 @@ def test_cli_writes_the_log_simulate_log_returns(tmp_path):
     )
     assert same_ranges(got, want)
     assert [a.gt for a in got] == [b.gt for b in want]
+
+
+def test_cli_refuses_a_negative_seed_before_writing(tmp_path):
+    out = tmp_path / "sim.csv"
+    args = ["simulate", "--map", str(REPO / "maps" / "study.yaml"), "--rectangle", "0.5,0.5,0"]
+    result = CliRunner().invoke(cli, [*args, "--seed", "-1", "-o", str(out)])
+    assert result.exit_code == 2
+    assert "Traceback" not in result.output and "--seed" in result.output
+    assert not out.exists()
 
 
 def test_cli_reports_a_bad_start_pose_on_one_line(tmp_path):

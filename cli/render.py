@@ -60,6 +60,7 @@ def render(
 
         maprecog render --map maps/study.yaml --scans scans/study.csv --step 3 -o study3.png
     """
+    from maprecog.errors import MaprecogError
     from maprecog.io.mapserver import read_map
     from maprecog.io.registry import open_scans
     from maprecog.recognise import cloud_at
@@ -75,7 +76,12 @@ def render(
     )
     grid = read_map(map_path)
     readers = reader_options(scan_topic, odom_topic, odom_frame, base_frame)
-    snap = cloud_at(grid, open_scans(scans, scan_format, readers), step, params)
+    try:
+        snap = cloud_at(grid, open_scans(scans, scan_format, readers), step, params)
+    except MaprecogError as exc:
+        if exc.path is None:  # the log ended before the step: name the log
+            exc.path = str(scans)
+        raise
     pose = snap.pose
     render_cloud(
         grid,

@@ -273,7 +273,7 @@ def _cases(tmp: Path) -> dict[str, tuple[list[str], str]]:
                 "-o",
                 str(tmp / "out.png"),
             ],
-            "fewer than step",
+            "study.csv: the log has only",
         ),
         "output folder missing": (
             ["run", "--maps", MAPS, "--scans", str(STUDY), "-o", str(tmp / "no" / "out.json")],

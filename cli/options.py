@@ -115,7 +115,8 @@ amcl_options = _compose(
         "--max-particles",
         type=click.IntRange(1),
         default=None,
-        help="Particles of the global (uniform) start, and the KLD upper bound.",
+        help="Fewest particles of the global (uniform) start, and of the KLD upper "
+        "bound; bigger maps get more (particles_per_m2, see README).",
     ),
     click.option(
         "--min-particles",

@@ -120,8 +120,8 @@ class Recogniser:
         self.scans = 0
         self.blind_updates = 0  # updates whose scan had no valid beam (all no-return)
         self.pool = ThreadPoolExecutor(_thread_count(params.threads, len(grids)))
-        # Sensor scoring of big clouds is split over all cores, so a lone or
-        # dominant map (a campus among rooms) does not leave cores idle.
+        # A lone or dominant map (a campus among rooms) has its big loops split
+        # over all cores, so they do not sit idle (see _share_cores).
         self.cores = _thread_count(params.threads, 1 << 30)
         self.chunk_pool = ThreadPoolExecutor(self.cores) if self.cores > 1 else None
         self._last_steps: list[FilterStep] | None = None
@@ -139,9 +139,6 @@ class Recogniser:
             self.params = dataclasses.replace(self.params, amcl=amcl)
         _, range_max = model_range_limits(self.params.amcl, scan.geometry)
         seeds = [map_seed(self.params.seed, name) for name in self.names]
-        chunks = None
-        if self.chunk_pool is not None:
-            chunks = (self.chunk_pool, self.cores)
         self.filters = list(
             self.pool.map(
                 lambda item: MapFilter(
@@ -150,11 +147,24 @@ class Recogniser:
                     range_max,
                     item[1],
                     self.params.belief.evidence_temperature,
-                    chunks,
                 ),
                 zip(self.grids, seeds, strict=True),
             )
         )
+
+    def _share_cores(self) -> None:
+        """Let a filter split its loops over the cores only if it has more than its share.
+
+        A map with more than 1/cores of all particles would keep one thread busy
+        while the others finish; splitting the rest (maps of similar size) only
+        adds hand-offs: on the six bundled maps it cut the 2-thread speed-up
+        from 1.68x to 1.37x. Splitting does not change results.
+        """
+        if self.chunk_pool is None:
+            return
+        total = sum(flt.n for flt in self.filters)
+        for flt in self.filters:
+            flt.chunks = (self.chunk_pool, self.cores) if flt.n * self.cores > total else None
 
     def feed(self, scan: Scan) -> StepRecord | None:
         """Process one scan; return the step record if it triggered a filter update."""
@@ -179,6 +189,7 @@ class Recogniser:
         if laser.valid_x.size == 0:
             self.blind_updates += 1
         old = self.last_odom
+        self._share_cores()
         steps = list(self.pool.map(lambda flt: flt.update(old, odom, laser), self.filters))
         self.last_odom = odom
         self._last_steps = steps

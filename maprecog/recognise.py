@@ -190,7 +190,12 @@ class Recogniser:
             self.blind_updates += 1
         old = self.last_odom
         self._share_cores()
-        steps = list(self.pool.map(lambda flt: flt.update(old, odom, laser), self.filters))
+        # Biggest clouds first, so no thread is left with a long update at the end.
+        order = sorted(range(len(self.filters)), key=lambda i: -self.filters[i].n)
+        done = dict(
+            zip(order, self.pool.map(lambda i: self.filters[i].update(old, odom, laser), order))
+        )
+        steps = [done[i] for i in range(len(self.filters))]
         self.last_odom = odom
         self._last_steps = steps
         return self._record(steps, scan, index, blind=laser.valid_x.size == 0)

@@ -192,9 +192,8 @@ class Recogniser:
         self._share_cores()
         # Biggest clouds first, so no thread is left with a long update at the end.
         order = sorted(range(len(self.filters)), key=lambda i: -self.filters[i].n)
-        done = dict(
-            zip(order, self.pool.map(lambda i: self.filters[i].update(old, odom, laser), order))
-        )
+        updated = self.pool.map(lambda i: self.filters[i].update(old, odom, laser), order)
+        done = dict(zip(order, updated, strict=True))
         steps = [done[i] for i in range(len(self.filters))]
         self.last_odom = odom
         self._last_steps = steps

@@ -397,7 +397,11 @@ class MapFilter:
             return
         count = min(chunks[1], n // min_chunk)
         bounds = [n * k // count for k in range(count + 1)]
-        list(chunks[0].map(lambda k: score(bounds[k], bounds[k + 1]), range(count)))
+        # The calling thread takes the first chunk itself rather than wait idle.
+        others = [chunks[0].submit(score, bounds[k], bounds[k + 1]) for k in range(1, count)]
+        score(bounds[0], bounds[1])
+        for future in others:
+            future.result()
 
     def _recovery_probability(self, log_evidence: float) -> float:
         """AMCL's augmented-MCL random-particle rate from slow/fast averages of the evidence."""

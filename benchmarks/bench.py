@@ -207,6 +207,7 @@ def filter_params(model: str, particles: int) -> AmclParams:
         min_particles=particles,
         max_particles=particles,
         particles_per_m2=0.0,
+        initial_particles_per_m2=0.0,
         max_beams=MAX_BEAMS,
     )
 

@@ -144,11 +144,15 @@ class MapFilter:
             raise MapError("the map has no free cell to place particles on", path=grid.source)
         self._build_model_tables()
         cap = params.particle_budget(grid.free_area)
+        start = params.initial_count(grid.free_area)
         self.capacity = cap
-        self.x, self.y, self.t = (np.empty(cap) for _ in range(3))
+        # The first update scores a denser cloud (``start``) and resamples it to
+        # at most ``cap``; the buffers of that cloud are then given back.
+        self.x, self.y, self.t = (np.empty(start) for _ in range(3))
         self._nx, self._ny, self._nt = (np.empty(cap) for _ in range(3))
-        self.w = np.empty(cap)
-        self.loglik = np.empty(cap)
+        self.w = np.empty(start)
+        self.loglik = np.empty(start)
+        self.steer = np.empty(start)
         self.positions = np.empty(_next_power_of_two(cap), dtype=np.int64)
         table = _next_power_of_two(2 * cap + 1)
         self.keys = np.empty(table, dtype=np.int64)
@@ -161,11 +165,11 @@ class MapFilter:
         self.w_slow = 0.0
         self.w_fast = 0.0
         self.updates = 0
-        self.n = cap
+        self.n = start
         resample.uniform_free_poses(
-            self.free_cells, grid.width, res, cap, self.x, self.y, self.t, self.state
+            self.free_cells, grid.width, res, start, self.x, self.y, self.t, self.state
         )
-        self.w[:cap] = 1.0 / cap
+        self.w[:start] = 1.0 / start
 
     def cloud(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the particles, (N, 3) x, y, yaw in the map frame (m, rad), and weights."""
@@ -176,6 +180,7 @@ class MapFilter:
     def _build_model_tables(self) -> None:
         p = self.params
         grid = self.grid
+        self.log_score = None
         blocking = (grid.cells != 0).astype(np.uint8)
         self.block = field.cell_distances(blocking)
         k = EVIDENCE_SAMPLES
@@ -193,8 +198,17 @@ class MapFilter:
             sensor.score_table(far, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, mode)[0, 0]
         )
         if mode == 1:
+            self.log_score, self.off_map_log_score = self.score, self.off_map_score
+        else:
+            self.log_score = sensor.score_table(
+                dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1
+            )
+            self.off_map_log_score = float(
+                sensor.score_table(far, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1)[0, 0]
+            )
+        if mode == 1:
             self.scratch = np.empty(
-                (p.particle_budget(grid.free_area), p.max_beams + 1), dtype=np.float32
+                (p.initial_count(grid.free_area), p.max_beams + 1), dtype=np.float32
             )
             self.counts = np.empty(p.max_beams + 1, dtype=np.int64)
 
@@ -211,7 +225,7 @@ class MapFilter:
         map_evidence, fit = self._beam_evidence(laser, n, filter_evidence)
         random_prob = self._recovery_probability(filter_evidence)
         self.updates += 1
-        if self.updates % p.resample_interval == 0:
+        if self.updates % p.resample_interval == 0 or n > self.capacity:
             self._resample(random_prob)
         n = self.n
         stats.cloud_stats(
@@ -278,12 +292,47 @@ class MapFilter:
         over beams, raised to ``evidence_temperature`` because beams are not
         independent) is, so the map evidence is scored with it whatever model
         the filter tracks with. Ray casting every particle would be too slow, so
-        a few are drawn from the filter's posterior (which sits where the scan
-        fits) and reweighted by beam / filter likelihood:
-        Z_beam = Z_filter * mean(b / l) over the draws.
+        a few are drawn and reweighted. The draws follow the prior weight times
+        g, the same tempered product over beams read from a log-likelihood
+        field (a cheap pass over all particles that peaks where the beam model
+        does), so Z_beam = sum(w_prior g) * mean(b / g) over the draws. nav2's
+        ``1 + sum pz^3`` weights are nearly flat over a global cloud: drawing
+        from them left the estimate 3 nats below the exact cloud average on the
+        bundled maps. The beam filter has no field, so it draws from its posterior.
         """
         k = min(EVIDENCE_SAMPLES, n)
-        index = resample.systematic_indices(self.w, n, k, self.state)
+        temp = self.evidence_temperature
+        if self.log_score is None:
+            base, proposal, log_g = filter_evidence, self.w, self.loglik
+        else:
+            inv = 1.0 / self.resolution
+            bx = laser.valid_x * inv
+            by = laser.valid_y * inv
+            self._in_chunks(
+                n,
+                lambda a, b: sensor.field_log_sum(
+                    self.x[a:b],
+                    self.y[a:b],
+                    self.t[a:b],
+                    b - a,
+                    bx,
+                    by,
+                    self.log_score,
+                    inv,
+                    self.off_map_log_score,
+                    self.steer[a:b],
+                ),
+            )
+            log_g = self.steer
+            log_g[:n] *= temp
+            # Prior weight times g, from the posterior: w_post * g / l.
+            shift = log_g[:n] - self.loglik[:n]
+            top = float(shift.max())
+            proposal = self.w[:n] * np.exp(shift - top)
+            total = float(proposal.sum())
+            proposal /= total
+            base = filter_evidence + top + math.log(total)
+        index = resample.systematic_indices(proposal, n, k, self.state)
         self._ex[:k] = self.x[index]
         self._ey[:k] = self.y[index]
         self._et[:k] = self.t[index]
@@ -301,9 +350,9 @@ class MapFilter:
             MIN_BEAM_CHUNK,
         )
         fit = float(self._eloglik[:k].max()) / laser.ranges.size
-        ratios = self._eloglik[:k] * self.evidence_temperature - self.loglik[index]
+        ratios = self._eloglik[:k] * temp - log_g[index]
         top = float(ratios.max())
-        evidence = filter_evidence + top + math.log(float(np.mean(np.exp(ratios - top))))
+        evidence = base + top + math.log(float(np.mean(np.exp(ratios - top))))
         return evidence, fit
 
     def _beam(self, laser, x, y, t, n, out, product=False) -> None:
@@ -447,5 +496,9 @@ class MapFilter:
         self.x, self._nx = self._nx, self.x
         self.y, self._ny = self._ny, self.y
         self.t, self._nt = self._nt, self.t
+        if self._nx.size > self.capacity:
+            cap = self.capacity
+            self._nx, self._ny, self._nt = (np.empty(cap) for _ in range(3))
+            self.w, self.loglik, self.steer = (np.empty(cap) for _ in range(3))
         self.n = int(count)
         self.w[:count] = 1.0 / count

@@ -95,6 +95,7 @@ class AmclParams:
     # (particles_per_m2 0: nav2's fixed count; see particle_budget).
     particles_per_m2: float = 100.0
     particle_area_exponent: float = 0.7
+    initial_particles_per_m2: float = 3000.0
     pf_err: float = 0.05
     pf_z: float = 0.99
     resample_interval: int = 1
@@ -164,6 +165,10 @@ class AmclParams:
             _finite(self.particle_area_exponent) and 0 <= self.particle_area_exponent <= 1,
             "particle_area_exponent must be a number in [0, 1]",
         )
+        _check(
+            _finite(self.initial_particles_per_m2) and self.initial_particles_per_m2 >= 0,
+            "initial_particles_per_m2 must be a finite number >= 0",
+        )
         _check(0 < self.pf_err < 1, "pf_err must be in (0, 1)")
         _check(0.5 <= self.pf_z < 1, "pf_z must be a probability in [0.5, 1) (see README: pf_z)")
         _check(
@@ -197,6 +202,20 @@ class AmclParams:
             area = ref * (free_area / ref) ** self.particle_area_exponent
         scaled = math.ceil(self.particles_per_m2 * area)
         return int(min(max(self.max_particles, scaled), PARTICLE_LIMIT))
+
+    def initial_count(self, free_area: float) -> int:
+        """Particles of the first update: a dense uniform cloud, cut to the budget by resampling.
+
+        From a uniform start a beam model's peak (about 0.2 m by 6 degrees)
+        holds a few millionths of a building's poses; at the budget's density
+        no particle lands in it and the map evidence of the first updates is
+        noise. One dense likelihood-field pass is cheap (README, "Particle budget");
+        the beam model would ray cast every particle of it, so it starts at the budget.
+        """
+        if self.laser_model_type == "beam":
+            return self.particle_budget(free_area)
+        dense = math.ceil(self.initial_particles_per_m2 * free_area)
+        return int(max(self.particle_budget(free_area), min(dense, PARTICLE_LIMIT)))
 
     def replace(self, **changes) -> AmclParams:
         return dataclasses.replace(self, **changes)

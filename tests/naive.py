@@ -31,6 +31,21 @@ def likelihood_field(px, py, pt, bx, by, score, resolution, off_map):
     return out
 
 
+def field_log_sum(px, py, pt, bx, by, log_score, resolution, off_map):
+    """Sum of the log table over each particle's beam endpoints."""
+    out = np.empty(px.size)
+    h, w = log_score.shape
+    for j in range(px.size):
+        c, s = np.cos(pt[j]), np.sin(pt[j])
+        hx = (px[j] + c * bx - s * by) / resolution
+        hy = (py[j] + s * bx + c * by) / resolution
+        inside = (hx >= 0) & (hy >= 0) & (hx < w) & (hy < h)
+        values = np.full(bx.size, off_map)
+        values[inside] = log_score[hy[inside].astype(int), hx[inside].astype(int)]
+        out[j] = values.sum()
+    return out
+
+
 def cloud_moments(px, py, pt, w):
     """Weighted mean, x-y covariance and circular yaw variance, as nav2 reports them."""
     w = w / w.sum()

@@ -42,6 +42,20 @@ def test_likelihood_field_matches_reference():
     np.testing.assert_allclose(out, want, rtol=1e-5)
 
 
+def test_field_log_sum_matches_reference():
+    rng = np.random.default_rng(4)
+    log_score = np.log(rng.uniform(0.01, 1.0, (30, 40))).astype(np.float32)
+    n = 200
+    px, py = rng.uniform(-0.2, 2.2, n), rng.uniform(-0.2, 1.7, n)
+    pt = rng.uniform(-np.pi, np.pi, n)
+    bx, by = rng.uniform(-1, 1, 25), rng.uniform(-1, 1, 25)
+    out = np.empty(n)
+    res = 0.05
+    sensor.field_log_sum(px, py, pt, n, bx / res, by / res, log_score, 1 / res, -7.0, out)
+    want = naive.field_log_sum(px, py, pt, bx, by, log_score.astype(np.float64), res, -7.0)
+    np.testing.assert_allclose(out, want, rtol=1e-5)
+
+
 def test_score_table_is_nav2_mixture_cubed():
     dist = np.array([[0.0, 0.1, 2.0]], dtype=np.float32)
     cube = sensor.score_table(dist, 0.5, 0.5, 0.2, 100.0, 0)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from maprecog.amcl import LaserFrame, MapFilter, model_range_limits
 from maprecog.belief import MapBelief, covariance_norm, invalid_fraction, log_likelihood
 from maprecog.config import AmclParams, BeliefParams, RunParams
 from maprecog.io.mapserver import read_maps
@@ -103,3 +104,37 @@ def test_particle_budget_keeps_the_density_on_rooms_and_grows_sublinearly_beyond
     assert linear.particle_budget(1000.0) == 100_000
     assert params.replace(particles_per_m2=0.0).particle_budget(1e6) == 2000
     assert params.particle_budget(1e9) == 2_000_000  # the hard cap
+
+
+def test_global_start_is_dense_and_is_cut_to_the_budget_at_the_first_update():
+    params = AmclParams(max_particles=2000, particles_per_m2=100.0, initial_particles_per_m2=3000.0)
+    assert params.initial_count(50.0) == 150_000
+    assert params.initial_count(1e6) == 2_000_000  # the hard cap
+    assert params.replace(initial_particles_per_m2=0.0).initial_count(50.0) == 5000
+    assert params.replace(laser_model_type="beam").initial_count(50.0) == 5000
+    grid = read_maps([REPO / "maps" / "study.yaml"])[0]
+    scan = next(iter(open_scans(REPO / "scans" / "study.csv")))
+    _, range_max = model_range_limits(params, scan.geometry)
+    flt = MapFilter(grid, params, range_max, seed=3)
+    assert flt.n == params.initial_count(grid.free_area) > flt.capacity
+    laser = LaserFrame.build(scan.ranges, scan.geometry, params)
+    step = flt.update(None, np.array(scan.odom), laser)
+    assert step.particles == flt.n <= flt.capacity
+    assert flt.x.size == flt.w.size == flt.capacity  # the dense buffers were given back
+
+
+def test_map_evidence_of_a_global_start_matches_the_exact_cloud_average():
+    # The estimate scores 256 draws; the exact value scores every particle of the cloud.
+    params = AmclParams(initial_particles_per_m2=0.0)
+    grid = read_maps([REPO / "maps" / "study.yaml"])[0]
+    scan = next(iter(open_scans(REPO / "scans" / "study.csv")))
+    _, range_max = model_range_limits(params, scan.geometry)
+    laser = LaserFrame.build(scan.ranges, scan.geometry, params)
+    flt = MapFilter(grid, params, range_max, seed=3, evidence_temperature=0.1)
+    n = flt.n
+    beam = np.empty(n)
+    flt._beam(laser, flt.x[:n].copy(), flt.y[:n].copy(), flt.t[:n].copy(), n, beam, True)
+    tempered = 0.1 * beam
+    exact = tempered.max() + math.log(float(np.mean(np.exp(tempered - tempered.max()))))
+    step = flt.update(None, np.array(scan.odom), laser)
+    assert abs(step.log_evidence - exact) < 0.3, (step.log_evidence, exact)

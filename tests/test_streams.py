@@ -37,7 +37,7 @@ def _line_within(stream, seconds: float) -> str | None:
 
 
 def test_each_update_is_printed_while_the_stream_is_still_open():
-    proc = _start("--jsonl")
+    proc = _start("--jsonl", "--no-stop")  # a decided run stops reading: keep it reading
     try:
         proc.stdin.write(ROWS[0] + ROWS[1])  # the header and the first scan: one update
         proc.stdin.flush()

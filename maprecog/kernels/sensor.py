@@ -61,6 +61,32 @@ def likelihood_field(px, py, pt, n, bx, by, score, inv_resolution, off_map_score
         out[j] = math.log(p)
 
 
+@njit(cache=True, nogil=True, fastmath=True)
+def field_log_sum(px, py, pt, n, bx, by, log_score, inv_resolution, off_map_log_score, out):
+    """Sum over beams of log pz read from a log-likelihood field (independent beams).
+
+    The same endpoint lookup as :func:`likelihood_field`, on a table of log pz:
+    a cheap stand-in for the beam model's log-likelihood, used to steer the
+    map-evidence draws (see ``MapFilter._beam_evidence``).
+    """
+    h, w = log_score.shape
+    m = bx.shape[0]
+    for j in range(n):
+        c = math.cos(pt[j])
+        s = math.sin(pt[j])
+        x0 = px[j] * inv_resolution
+        y0 = py[j] * inv_resolution
+        total = 0.0
+        for i in range(m):
+            fx = x0 + c * bx[i] - s * by[i]
+            fy = y0 + s * bx[i] + c * by[i]
+            if fx >= 0.0 and fy >= 0.0 and fx < w and fy < h:
+                total += log_score[int(fy), int(fx)]
+            else:
+                total += off_map_log_score
+        out[j] = total
+
+
 @njit(cache=True, nogil=True)
 def likelihood_field_prob(
     px,

@@ -27,6 +27,11 @@ MIN_CHUNK = 1000
 MIN_BEAM_CHUNK = 64
 # Particles on which the map evidence is scored with the beam model.
 EVIDENCE_SAMPLES = 256
+# The beam model's memoised ray casts: directions over the circle, and the largest
+# table (cells x directions x 2 bytes of address space; only the entries that
+# particles reach are ever touched) beyond which every ray is marched instead.
+RANGE_TABLE_BINS = 360
+RANGE_TABLE_LIMIT = 2 << 30
 
 
 def _next_power_of_two(n: int) -> int:
@@ -66,7 +71,8 @@ class LaserFrame:
 
     valid_x: np.ndarray  # endpoints of valid beams in the base frame (m)
     valid_y: np.ndarray
-    cos_b: np.ndarray  # bearings of all selected beams, in the laser frame
+    bearings: np.ndarray  # of all selected beams, in the laser frame (rad)
+    cos_b: np.ndarray
     sin_b: np.ndarray
     ranges: np.ndarray  # selected ranges, no-return replaced by the model's range_max
     range_max: float
@@ -98,6 +104,7 @@ class LaserFrame:
         return cls(
             valid_x=np.ascontiguousarray(lx + r * np.cos(angle)),
             valid_y=np.ascontiguousarray(ly + r * np.sin(angle)),
+            bearings=np.ascontiguousarray(bearings, dtype=np.float64),
             cos_b=np.cos(bearings),
             sin_b=np.sin(bearings),
             ranges=np.ascontiguousarray(model_ranges),
@@ -181,11 +188,14 @@ class MapFilter:
         p = self.params
         grid = self.grid
         self.log_score = None
+        self.score_tables = None  # likelihood_field: (pz^3, log pz) per cell, for one read
+        self.range_table = None
         blocking = (grid.cells != 0).astype(np.uint8)
         self.block = field.cell_distances(blocking)
         k = EVIDENCE_SAMPLES
         self._ex, self._ey, self._et, self._eloglik = (np.empty(k) for _ in range(4))
         if p.laser_model_type == "beam":
+            self._build_range_table()
             return
         dist = field.distance_field(
             grid.occupied_mask, grid.resolution, p.laser_likelihood_max_dist
@@ -203,6 +213,7 @@ class MapFilter:
             self.log_score = sensor.score_table(
                 dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1
             )
+            self.score_tables = np.ascontiguousarray(np.stack((self.score, self.log_score), -1))
             self.off_map_log_score = float(
                 sensor.score_table(far, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1)[0, 0]
             )
@@ -211,6 +222,20 @@ class MapFilter:
                 (p.initial_count(grid.free_area), p.max_beams + 1), dtype=np.float32
             )
             self.counts = np.empty(p.max_beams + 1, dtype=np.int64)
+
+    def _build_range_table(self) -> None:
+        """An all-zero (nothing cast yet) range table, if its address space is affordable."""
+        grid = self.grid
+        self.range_table = None
+        cells = grid.width * grid.height
+        if cells * RANGE_TABLE_BINS * 2 > RANGE_TABLE_LIMIT:
+            return
+        # np.zeros takes zeroed pages from the system lazily: an entry costs memory once cast.
+        self.range_table = np.zeros((cells, RANGE_TABLE_BINS), dtype=np.uint16)
+        angles = np.arange(RANGE_TABLE_BINS) * (2.0 * math.pi / RANGE_TABLE_BINS)
+        self.bin_cos, self.bin_sin = np.cos(angles), np.sin(angles)
+        max_cells = self.range_max / self.resolution
+        self.range_scale = min(16.0, 65_000.0 / (max_cells + 1.0))
 
     def update(
         self, odom_old: np.ndarray | None, odom_new: np.ndarray, laser: LaserFrame
@@ -305,24 +330,9 @@ class MapFilter:
         if self.log_score is None:
             base, proposal, log_g = filter_evidence, self.w, self.loglik
         else:
-            inv = 1.0 / self.resolution
-            bx = laser.valid_x * inv
-            by = laser.valid_y * inv
-            self._in_chunks(
-                n,
-                lambda a, b: sensor.field_log_sum(
-                    self.x[a:b],
-                    self.y[a:b],
-                    self.t[a:b],
-                    b - a,
-                    bx,
-                    by,
-                    self.log_score,
-                    inv,
-                    self.off_map_log_score,
-                    self.steer[a:b],
-                ),
-            )
+            if self.score_tables is None:
+                # likelihood_field filled self.steer while scoring; _prob needs a pass.
+                self._steer(laser, n)
             log_g = self.steer
             log_g[:n] *= temp
             # Prior weight times g, from the posterior: w_post * g / l.
@@ -355,9 +365,58 @@ class MapFilter:
         evidence = base + top + math.log(float(np.mean(np.exp(ratios - top))))
         return evidence, fit
 
+    def _steer(self, laser: LaserFrame, n: int) -> None:
+        """self.steer[:n] = sum over beams of log pz from the likelihood field."""
+        inv = 1.0 / self.resolution
+        bx = laser.valid_x * inv
+        by = laser.valid_y * inv
+        self._in_chunks(
+            n,
+            lambda a, b: sensor.field_log_sum(
+                self.x[a:b],
+                self.y[a:b],
+                self.t[a:b],
+                b - a,
+                bx,
+                by,
+                self.log_score,
+                inv,
+                self.off_map_log_score,
+                self.steer[a:b],
+            ),
+        )
+
     def _beam(self, laser, x, y, t, n, out, product=False) -> None:
         p = self.params
         lx, ly, lyaw = p.laser_pose
+        if self.range_table is not None:
+            sensor.beam_cached(
+                x,
+                y,
+                t,
+                n,
+                lx,
+                ly,
+                lyaw,
+                laser.bearings,
+                laser.ranges,
+                self.block,
+                self.range_table,
+                self.range_scale,
+                self.bin_cos,
+                self.bin_sin,
+                self.resolution,
+                laser.range_max,
+                p.z_hit,
+                p.z_short,
+                p.z_max,
+                p.z_rand,
+                p.sigma_hit,
+                p.lambda_short,
+                product,
+                out,
+            )
+            return
         sensor.beam(
             x,
             y,
@@ -399,17 +458,19 @@ class MapFilter:
         if p.laser_model_type == "likelihood_field":
             self._in_chunks(
                 n,
-                lambda a, b: sensor.likelihood_field(
+                lambda a, b: sensor.likelihood_field_steered(
                     self.x[a:b],
                     self.y[a:b],
                     self.t[a:b],
                     b - a,
                     bx,
                     by,
-                    self.score,
+                    self.score_tables,
                     inv,
                     self.off_map_score,
+                    self.off_map_log_score,
                     self.loglik[a:b],
+                    self.steer[a:b],
                 ),
             )
         else:

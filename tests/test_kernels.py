@@ -56,6 +56,24 @@ def test_field_log_sum_matches_reference():
     np.testing.assert_allclose(out, want, rtol=1e-5)
 
 
+def test_steered_likelihood_field_gives_both_terms_in_one_pass():
+    rng = np.random.default_rng(5)
+    cube = rng.random((30, 40)).astype(np.float32)
+    logs = np.log(rng.uniform(0.01, 1.0, (30, 40))).astype(np.float32)
+    n = 200
+    px, py = rng.uniform(-0.2, 2.2, n), rng.uniform(-0.2, 1.7, n)
+    pt = rng.uniform(-np.pi, np.pi, n)
+    bx, by = rng.uniform(-1, 1, 25) / 0.05, rng.uniform(-1, 1, 25) / 0.05
+    out, steer = np.empty(n), np.empty(n)
+    tables = np.ascontiguousarray(np.stack((cube, logs), -1))
+    sensor.likelihood_field_steered(px, py, pt, n, bx, by, tables, 20.0, 1e-3, -7.0, out, steer)
+    want_out, want_steer = np.empty(n), np.empty(n)
+    sensor.likelihood_field(px, py, pt, n, bx, by, cube, 20.0, 1e-3, want_out)
+    sensor.field_log_sum(px, py, pt, n, bx, by, logs, 20.0, -7.0, want_steer)
+    np.testing.assert_allclose(out, want_out, rtol=1e-6)
+    np.testing.assert_allclose(steer, want_steer, rtol=1e-6)
+
+
 def test_score_table_is_nav2_mixture_cubed():
     dist = np.array([[0.0, 0.1, 2.0]], dtype=np.float32)
     cube = sensor.score_table(dist, 0.5, 0.5, 0.2, 100.0, 0)
@@ -395,3 +413,46 @@ def test_sensor_models_give_finite_scores_anywhere(px, py, pt, ranges):
     bx, by = obs * np.cos(bearings) / 0.05, obs * np.sin(bearings) / 0.05
     sensor.likelihood_field(px, py, pt, 16, bx, by, score, 20.0, 1e-9, out)
     assert np.all(np.isfinite(out))
+
+
+def _beam_case(seed: int, n: int = 40):
+    """A random blocking map, cell-centred particles with whole-degree headings, 20 beams."""
+    rng = np.random.default_rng(seed)
+    blocking = (rng.random((40, 50)) < 0.08).astype(np.uint8)
+    res = 0.05
+    px = (rng.integers(0, 50, n) + 0.5) * res
+    py = (rng.integers(0, 40, n) + 0.5) * res
+    pt = np.deg2rad(rng.integers(-180, 180, n).astype(float))
+    bearings = np.deg2rad(np.arange(-90, 90, 9).astype(float))
+    obs = rng.uniform(0.05, 3.0, bearings.size)
+    obs[::7] = 4.0  # no-return beams at range_max
+    return blocking, field.cell_distances(blocking), res, px, py, pt, bearings, obs
+
+
+@pytest.mark.parametrize("product", [False, True])
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_cached_beam_model_matches_marching_on_cell_centres_and_whole_degrees(seed, product):
+    _, block, res, px, py, pt, bearings, obs = _beam_case(seed)
+    n = px.size
+    args = (0.95, 0.05, 0.05, 0.05, 0.2, 0.1)
+    want = np.empty(n)
+    sensor.beam(
+        px, py, pt, n, 0.0, 0.0, 0.0, np.cos(bearings), np.sin(bearings), obs, block, res, 4.0,
+        *args, product, want,
+    )  # fmt: skip
+    table = np.zeros((block.size, 360), dtype=np.uint16)
+    angles = np.deg2rad(np.arange(360.0))
+    calls = []
+    for _ in range(2):  # the first call casts the rays, the second reads them back
+        got = np.empty(n)
+        sensor.beam_cached(
+            px, py, pt, n, 0.0, 0.0, 0.0, bearings, obs, block, table, 16.0,
+            np.cos(angles), np.sin(angles), res, 4.0, *args, product, got,
+        )  # fmt: skip
+        calls.append(got)
+    np.testing.assert_array_equal(calls[0], calls[1])
+    # Ranges are kept to 1/16 cell and the hit term to 1 mm: thousandths per beam in
+    # log p. A ray that grazes a corner may stop a cell apart (marching is not exact).
+    close = np.abs(calls[0] - want) <= (0.05 if product else 0.01)
+    assert close.mean() >= 0.9, np.abs(calls[0] - want).max()
+    assert np.count_nonzero(table) > 0

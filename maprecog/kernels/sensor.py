@@ -62,6 +62,37 @@ def likelihood_field(px, py, pt, n, bx, by, score, inv_resolution, off_map_score
 
 
 @njit(cache=True, nogil=True, fastmath=True)
+def likelihood_field_steered(
+    px, py, pt, n, bx, by, tables, inv_resolution, off_map_score, off_map_log_score, out, steer
+):
+    """:func:`likelihood_field` and :func:`field_log_sum` in one pass over the endpoints.
+
+    ``tables[r, c]`` holds (pz^3, log pz) side by side, so both terms of a beam
+    come from one memory access.
+    """
+    h, w, _ = tables.shape
+    m = bx.shape[0]
+    for j in range(n):
+        c = math.cos(pt[j])
+        s = math.sin(pt[j])
+        x0 = px[j] * inv_resolution
+        y0 = py[j] * inv_resolution
+        p = 1.0
+        total = 0.0
+        for i in range(m):
+            fx = x0 + c * bx[i] - s * by[i]
+            fy = y0 + s * bx[i] + c * by[i]
+            if fx >= 0.0 and fy >= 0.0 and fx < w and fy < h:
+                p += tables[int(fy), int(fx), 0]
+                total += tables[int(fy), int(fx), 1]
+            else:
+                p += off_map_score
+                total += off_map_log_score
+        out[j] = math.log(p)
+        steer[j] = total
+
+
+@njit(cache=True, nogil=True, fastmath=True)
 def field_log_sum(px, py, pt, n, bx, by, log_score, inv_resolution, off_map_log_score, out):
     """Sum over beams of log pz read from a log-likelihood field (independent beams).
 
@@ -316,3 +347,104 @@ def reweight(w, loglik, n):
     for j in range(n):
         w[j] /= total
     return top + math.log(total)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cached_range(table, scale, block, w, h, cell, angle_bin, bin_cos, bin_sin, max_cells):
+    """Expected range (cells) from the centre of ``cell`` in direction ``angle_bin``.
+
+    ``table`` (cells x bins, uint16, all 0 to start) memoises the ray marches:
+    0 means not cast yet, otherwise the range times ``scale``, plus one. Two
+    threads that fill the same entry write the same value.
+    """
+    stored = table[cell, angle_bin]
+    if stored != 0:
+        return (stored - 1) / scale
+    ox = cell % w + 0.5
+    oy = cell // w + 0.5
+    t = 0.0
+    going = max_cells > 0.0
+    while going:
+        t, going = _march_step(
+            block, ox, oy, bin_cos[angle_bin], bin_sin[angle_bin], t, max_cells, w, h
+        )
+    table[cell, angle_bin] = np.uint16(int(t * scale + 0.5) + 1)
+    return int(t * scale + 0.5) / scale
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def beam_cached(
+    px,
+    py,
+    pt,
+    n,
+    laser_x,
+    laser_y,
+    laser_yaw,
+    bearings,
+    obs,
+    block,
+    table,
+    scale,
+    bin_cos,
+    bin_sin,
+    resolution,
+    range_max,
+    z_hit,
+    z_short,
+    z_max,
+    z_rand,
+    sigma_hit,
+    lambda_short,
+    product,
+    out,
+):
+    """:func:`beam` with expected ranges from a lazily filled range table.
+
+    A ray starts at the centre of the laser's cell and follows the nearest of
+    the table's bins (``bin_cos.size`` over the circle), so the expected range
+    is that of a pose within half a cell and half a bin; each (cell, bin) is
+    marched once per map. The hit term is read from a table of the Gaussian
+    over |z| in millimetres, so no beam calls exp.
+    """
+    m = obs.shape[0]
+    h, w = block.shape
+    bins = bin_cos.shape[0]
+    per_radian = bins / (2.0 * math.pi)
+    inv_res = 1.0 / resolution
+    max_cells = range_max * inv_res
+    rand = z_rand / range_max
+    short = np.empty(m)
+    floor = np.empty(m)
+    for i in range(m):
+        short[i] = z_short * lambda_short * math.exp(-lambda_short * obs[i])
+        floor[i] = z_max if obs[i] >= range_max else rand
+    span = int(5.0 * sigma_hit * 1000.0) + 1
+    hit = np.empty(span)
+    denom = 2.0 * sigma_hit * sigma_hit
+    for k in range(span):
+        hit[k] = z_hit * math.exp(-((k * 0.001) ** 2) / denom)
+    for j in range(n):
+        c = math.cos(pt[j])
+        s = math.sin(pt[j])
+        ox = (px[j] + c * laser_x - s * laser_y) * inv_res
+        oy = (py[j] + s * laser_x + c * laser_y) * inv_res
+        total = 0.0 if product else 1.0
+        on_map = ox >= 0.0 and oy >= 0.0 and ox < w and oy < h
+        cell = int(oy) * w + int(ox) if on_map else 0
+        heading = (pt[j] + laser_yaw) * per_radian
+        for i in range(m):
+            if on_map:
+                b = int(math.floor(heading + bearings[i] * per_radian + 0.5)) % bins
+                expected = _cached_range(
+                    table, scale, block, w, h, cell, b, bin_cos, bin_sin, max_cells
+                )
+            else:
+                expected = max_cells
+            z = obs[i] - expected * resolution
+            k = int(abs(z) * 1000.0 + 0.5)
+            pz = floor[i] + (hit[k] if k < span else 0.0)
+            if z < 0.0:
+                pz += short[i]
+            total += math.log(pz) if product else pz * pz * pz
+        out[j] = total if product else math.log(total)

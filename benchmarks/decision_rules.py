@@ -13,6 +13,7 @@ chosen (README, "Deciding only when the leading map explains the scan").
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import time
 from pathlib import Path
@@ -27,9 +28,11 @@ REPO = Path(__file__).resolve().parents[1]
 RULES = {
     "belief only": (-1000.0, 1),
     "fit >= -0.92 once": (-0.92, 1),
-    "fit >= -0.92 twice (default)": (-0.92, 2),
-    "fit >= -1.2 twice": (-1.2, 2),
+    "fit >= -0.92 twice (the former default)": (-0.92, 2),
     "fit >= -0.92 three times": (-0.92, 3),
+    "fit >= -0.8 twice": (-0.8, 2),
+    "fit >= -0.69 once": (math.log(0.5), 1),
+    "fit >= -0.69 twice (default)": (math.log(0.5), 2),
 }
 
 

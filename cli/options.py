@@ -187,7 +187,7 @@ belief_options = _compose(
         default=None,
         metavar="LOGP",
         help="Decide only when the leading map's best pose has at least this mean log beam "
-        "likelihood per beam (default log 0.4 = -0.92; lower it for very noisy scans).",
+        "likelihood per beam (default log 0.5 = -0.69; lower it for very noisy scans).",
     ),
     click.option(
         "--no-stop",

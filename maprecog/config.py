@@ -232,9 +232,9 @@ class BeliefParams:
     # Exponent on the beam-model scan likelihood in the evidence (beams are correlated).
     evidence_temperature: float = 0.1
     # A run decides only when the leading map also explains the scan: its best
-    # hypothesis has a mean log pz per beam of at least this (log 0.4: a
-    # geometric-mean beam likelihood of 0.4 under the beam model).
-    min_fit: float = math.log(0.4)
+    # hypothesis has a mean log pz per beam of at least this (log 0.5: a
+    # geometric-mean beam likelihood of 0.5 under the beam model).
+    min_fit: float = math.log(0.5)
 
     def __post_init__(self) -> None:
         _check(self.likelihood in LIKELIHOODS, f"likelihood must be one of {LIKELIHOODS}")

@@ -630,6 +630,7 @@ def memory_rows(cache_dir: str) -> list[Row]:
         log(f"5: peak memory, {name}")
         grid = read_map(map_path)
         particles = AmclParams().particle_budget(grid.free_area)
+        initial = AmclParams().initial_count(grid.free_area)
         args = [
             *maprecog_command(),
             "run",
@@ -646,7 +647,8 @@ def memory_rows(cache_dir: str) -> list[Row]:
             Row(
                 5,
                 "`maprecog run --no-stop` peak RSS (MiB)",
-                f"{name}: {grid.width}x{grid.height} cells, {particles:,} particles",
+                f"{name}: {grid.width}x{grid.height} cells, {particles:,} particles "
+                f"({initial:,} at the first update)",
                 f"{rss:.0f}",
                 f"study {base:.0f}",
                 ratio_text(rss, base, "vs study"),

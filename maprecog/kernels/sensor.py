@@ -349,29 +349,6 @@ def reweight(w, loglik, n):
     return top + math.log(total)
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _cached_range(table, scale, block, w, h, cell, angle_bin, bin_cos, bin_sin, max_cells):
-    """Expected range (cells) from the centre of ``cell`` in direction ``angle_bin``.
-
-    ``table`` (cells x bins, uint16, all 0 to start) memoises the ray marches:
-    0 means not cast yet, otherwise the range times ``scale``, plus one. Two
-    threads that fill the same entry write the same value.
-    """
-    stored = table[cell, angle_bin]
-    if stored != 0:
-        return (stored - 1) / scale
-    ox = cell % w + 0.5
-    oy = cell // w + 0.5
-    t = 0.0
-    going = max_cells > 0.0
-    while going:
-        t, going = _march_step(
-            block, ox, oy, bin_cos[angle_bin], bin_sin[angle_bin], t, max_cells, w, h
-        )
-    table[cell, angle_bin] = np.uint16(int(t * scale + 0.5) + 1)
-    return int(t * scale + 0.5) / scale
-
-
 @njit(cache=True, nogil=True, fastmath=True)
 def beam_cached(
     px,
@@ -401,11 +378,15 @@ def beam_cached(
 ):
     """:func:`beam` with expected ranges from a lazily filled range table.
 
+    ``table`` (cells x bins, uint16, all 0 to start) memoises the ray casts: 0
+    means not cast yet, otherwise the range in cells times ``scale``, plus one.
     A ray starts at the centre of the laser's cell and follows the nearest of
     the table's bins (``bin_cos.size`` over the circle), so the expected range
-    is that of a pose within half a cell and half a bin; each (cell, bin) is
-    marched once per map. The hit term is read from a table of the Gaussian
-    over |z| in millimetres, so no beam calls exp.
+    is that of a pose within half a cell and half a bin. A particle's missing
+    entries are marched together, four in lockstep (:func:`march_rays`); two
+    threads that fill the same entry write the same value. The hit term is
+    read from a table of the Gaussian over |z| in millimetres, so no beam
+    calls exp.
     """
     m = obs.shape[0]
     h, w = block.shape
@@ -424,24 +405,47 @@ def beam_cached(
     denom = 2.0 * sigma_hit * sigma_hit
     for k in range(span):
         hit[k] = z_hit * math.exp(-((k * 0.001) ** 2) / denom)
+    expected = np.empty(m)
+    missing = np.empty(m, dtype=np.int64)
+    miss_bin = np.empty(m, dtype=np.int64)
+    dx = np.empty(m)
+    dy = np.empty(m)
+    cast = np.empty(m)
     for j in range(n):
         c = math.cos(pt[j])
         s = math.sin(pt[j])
         ox = (px[j] + c * laser_x - s * laser_y) * inv_res
         oy = (py[j] + s * laser_x + c * laser_y) * inv_res
-        total = 0.0 if product else 1.0
-        on_map = ox >= 0.0 and oy >= 0.0 and ox < w and oy < h
-        cell = int(oy) * w + int(ox) if on_map else 0
-        heading = (pt[j] + laser_yaw) * per_radian
-        for i in range(m):
-            if on_map:
+        if ox >= 0.0 and oy >= 0.0 and ox < w and oy < h:
+            cell = int(oy) * w + int(ox)
+            heading = (pt[j] + laser_yaw) * per_radian
+            misses = 0
+            for i in range(m):
                 b = int(math.floor(heading + bearings[i] * per_radian + 0.5)) % bins
-                expected = _cached_range(
-                    table, scale, block, w, h, cell, b, bin_cos, bin_sin, max_cells
-                )
-            else:
-                expected = max_cells
-            z = obs[i] - expected * resolution
+                stored = table[cell, b]
+                if stored != 0:
+                    expected[i] = (stored - 1) / scale
+                else:
+                    missing[misses] = i
+                    miss_bin[misses] = b
+                    dx[misses] = bin_cos[b]
+                    dy[misses] = bin_sin[b]
+                    misses += 1
+            if misses > 0:
+                march_rays(
+                    block, cell % w + 0.5, cell // w + 0.5, dx[:misses], dy[:misses],
+                    max_cells, cast[:misses],
+                )  # fmt: skip
+                for k in range(misses):
+                    q = int(cast[k] * scale + 0.5)
+                    table[cell, miss_bin[k]] = np.uint16(q + 1)
+                    expected[missing[k]] = q / scale
+        else:
+            for i in range(m):
+                expected[i] = max_cells
+        total = 0.0 if product else 1.0
+        for i in range(m):
+            z = obs[i] - expected[i] * resolution
             k = int(abs(z) * 1000.0 + 0.5)
             pz = floor[i] + (hit[k] if k < span else 0.0)
             if z < 0.0:

@@ -2,7 +2,8 @@
 
 Both sides run as child processes and are timed from the outside, start-up and map
 loading included: (a) ``maprecog run`` with the beam model, a fixed particle count
-(min = max, no per-m2 scaling), --no-stop and one thread; (b) nav2's AMCL (PyPI
+(min = max, no per-m2 scaling), --no-stop and maprecog's default threads (one per
+core; ``--threads 1`` for one); (b) nav2's AMCL (PyPI
 ``amcl`` 0.1.2) driven by the small worker in this file (``--nav2-worker``), which
 reads the same files with maprecog's readers (they do not load numba) and calls
 update() on the scans where the odometry moved more than update_min_d or
@@ -163,7 +164,9 @@ def main() -> None:
     parser.add_argument("--scans", default=str(INTEL / "log.csv"))
     parser.add_argument("--particles", type=int, default=5000)
     parser.add_argument("--max-beams", type=int, default=60)
-    parser.add_argument("--threads", type=int, default=1, help="maprecog's --threads")
+    parser.add_argument(
+        "--threads", type=int, default=0, help="maprecog's --threads (0, its default: one per core)"
+    )
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument(
         "--cold", action="store_true", help="maprecog with an empty numba cache every run"

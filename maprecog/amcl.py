@@ -187,7 +187,6 @@ class MapFilter:
     def _build_model_tables(self) -> None:
         p = self.params
         grid = self.grid
-        self.log_score = None
         self.score_tables = None  # likelihood_field: (pz^3, log pz) per cell, for one read
         self.range_table = None
         blocking = (grid.cells != 0).astype(np.uint8)
@@ -207,17 +206,13 @@ class MapFilter:
         self.off_map_score = float(
             sensor.score_table(far, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, mode)[0, 0]
         )
-        if mode == 1:
-            self.log_score, self.off_map_log_score = self.score, self.off_map_score
-        else:
-            self.log_score = sensor.score_table(
-                dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1
-            )
-            self.score_tables = np.ascontiguousarray(np.stack((self.score, self.log_score), -1))
+        if mode == 0:
+            log_score = sensor.score_table(dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1)
+            self.score_tables = np.ascontiguousarray(np.stack((self.score, log_score), -1))
             self.off_map_log_score = float(
                 sensor.score_table(far, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1)[0, 0]
             )
-        if mode == 1:
+        else:
             self.scratch = np.empty(
                 (p.initial_count(grid.free_area), p.max_beams + 1), dtype=np.float32
             )
@@ -320,20 +315,22 @@ class MapFilter:
         the filter tracks with. Ray casting every particle would be too slow, so
         a few are drawn and reweighted. The draws follow the prior weight times
         g, the same tempered product over beams read from a log-likelihood
-        field (a cheap pass over all particles that peaks where the beam model
-        does), so Z_beam = sum(w_prior g) * mean(b / g) over the draws. nav2's
+        field (summed while the likelihood field scores, and peaking where the
+        beam model does; ``likelihood_field_prob``'s own score is that sum), so
+        Z_beam = sum(w_prior g) * mean(b / g) over the draws. nav2's
         ``1 + sum pz^3`` weights are nearly flat over a global cloud: drawing
         from them left the estimate 3 nats below the exact cloud average on the
         bundled maps. The beam filter has no field, so it draws from its posterior.
         """
         k = min(EVIDENCE_SAMPLES, n)
         temp = self.evidence_temperature
-        if self.log_score is None:
+        if self.params.laser_model_type == "beam":
             base, proposal, log_g = filter_evidence, self.w, self.loglik
         else:
             if self.score_tables is None:
-                # likelihood_field filled self.steer while scoring; _prob needs a pass.
-                self._steer(laser, n)
+                # likelihood_field filled self.steer while scoring; the _prob model's
+                # own likelihood is already a sum of log pz (over the beams it keeps).
+                self.steer[:n] = self.loglik[:n]
             log_g = self.steer
             log_g[:n] *= temp
             # Prior weight times g, from the posterior: w_post * g / l.
@@ -365,27 +362,6 @@ class MapFilter:
         top = float(ratios.max())
         evidence = base + top + math.log(float(np.mean(np.exp(ratios - top))))
         return evidence, fit
-
-    def _steer(self, laser: LaserFrame, n: int) -> None:
-        """self.steer[:n] = sum over beams of log pz from the likelihood field."""
-        inv = 1.0 / self.resolution
-        bx = laser.valid_x * inv
-        by = laser.valid_y * inv
-        self._in_chunks(
-            n,
-            lambda a, b: sensor.field_log_sum(
-                self.x[a:b],
-                self.y[a:b],
-                self.t[a:b],
-                b - a,
-                bx,
-                by,
-                self.log_score,
-                inv,
-                self.off_map_log_score,
-                self.steer[a:b],
-            ),
-        )
 
     def _beam(self, laser, x, y, t, n, out, product=False) -> None:
         p = self.params

@@ -16,34 +16,29 @@ def distance_field(targets: np.ndarray, resolution: float, max_dist: float) -> n
     return np.minimum(np.sqrt(d2.min(axis=-1)) * resolution, max_dist)
 
 
-def likelihood_field(px, py, pt, bx, by, score, resolution, off_map):
-    """log(1 + sum of the table over each particle's beam endpoints)."""
-    out = np.empty(px.size)
-    h, w = score.shape
+def _endpoint_values(px, py, pt, bx, by, table, resolution, off_map):
+    """(particles, beams) table values at each particle's beam endpoints, off_map outside."""
+    h, w = table.shape
+    out = np.empty((px.size, bx.size))
     for j in range(px.size):
         c, s = np.cos(pt[j]), np.sin(pt[j])
         hx = (px[j] + c * bx - s * by) / resolution
         hy = (py[j] + s * bx + c * by) / resolution
         inside = (hx >= 0) & (hy >= 0) & (hx < w) & (hy < h)
-        values = np.full(bx.size, off_map)
-        values[inside] = score[hy[inside].astype(int), hx[inside].astype(int)]
-        out[j] = np.log(1.0 + values.sum())
+        out[j] = off_map
+        out[j, inside] = table[hy[inside].astype(int), hx[inside].astype(int)]
     return out
+
+
+def likelihood_field(px, py, pt, bx, by, score, resolution, off_map):
+    """log(1 + sum of the table over each particle's beam endpoints)."""
+    values = _endpoint_values(px, py, pt, bx, by, score, resolution, off_map)
+    return np.log(1.0 + values.sum(axis=1))
 
 
 def field_log_sum(px, py, pt, bx, by, log_score, resolution, off_map):
     """Sum of the log table over each particle's beam endpoints."""
-    out = np.empty(px.size)
-    h, w = log_score.shape
-    for j in range(px.size):
-        c, s = np.cos(pt[j]), np.sin(pt[j])
-        hx = (px[j] + c * bx - s * by) / resolution
-        hy = (py[j] + s * bx + c * by) / resolution
-        inside = (hx >= 0) & (hy >= 0) & (hx < w) & (hy < h)
-        values = np.full(bx.size, off_map)
-        values[inside] = log_score[hy[inside].astype(int), hx[inside].astype(int)]
-        out[j] = values.sum()
-    return out
+    return _endpoint_values(px, py, pt, bx, by, log_score, resolution, off_map).sum(axis=1)
 
 
 def cloud_moments(px, py, pt, w):

@@ -42,20 +42,6 @@ def test_likelihood_field_matches_reference():
     np.testing.assert_allclose(out, want, rtol=1e-5)
 
 
-def test_field_log_sum_matches_reference():
-    rng = np.random.default_rng(4)
-    log_score = np.log(rng.uniform(0.01, 1.0, (30, 40))).astype(np.float32)
-    n = 200
-    px, py = rng.uniform(-0.2, 2.2, n), rng.uniform(-0.2, 1.7, n)
-    pt = rng.uniform(-np.pi, np.pi, n)
-    bx, by = rng.uniform(-1, 1, 25), rng.uniform(-1, 1, 25)
-    out = np.empty(n)
-    res = 0.05
-    sensor.field_log_sum(px, py, pt, n, bx / res, by / res, log_score, 1 / res, -7.0, out)
-    want = naive.field_log_sum(px, py, pt, bx, by, log_score.astype(np.float64), res, -7.0)
-    np.testing.assert_allclose(out, want, rtol=1e-5)
-
-
 def test_steered_likelihood_field_gives_both_terms_in_one_pass():
     rng = np.random.default_rng(5)
     cube = rng.random((30, 40)).astype(np.float32)
@@ -67,11 +53,10 @@ def test_steered_likelihood_field_gives_both_terms_in_one_pass():
     out, steer = np.empty(n), np.empty(n)
     tables = np.ascontiguousarray(np.stack((cube, logs), -1))
     sensor.likelihood_field_steered(px, py, pt, n, bx, by, tables, 20.0, 1e-3, -7.0, out, steer)
-    want_out, want_steer = np.empty(n), np.empty(n)
-    sensor.likelihood_field(px, py, pt, n, bx, by, cube, 20.0, 1e-3, want_out)
-    sensor.field_log_sum(px, py, pt, n, bx, by, logs, 20.0, -7.0, want_steer)
-    np.testing.assert_allclose(out, want_out, rtol=1e-6)
-    np.testing.assert_allclose(steer, want_steer, rtol=1e-6)
+    want_out = naive.likelihood_field(px, py, pt, bx * 0.05, by * 0.05, cube, 0.05, 1e-3)
+    want_steer = naive.field_log_sum(px, py, pt, bx * 0.05, by * 0.05, logs, 0.05, -7.0)
+    np.testing.assert_allclose(out, want_out, rtol=1e-5)
+    np.testing.assert_allclose(steer, want_steer, rtol=1e-5)
 
 
 def test_score_table_is_nav2_mixture_cubed():

@@ -65,10 +65,12 @@ def likelihood_field(px, py, pt, n, bx, by, score, inv_resolution, off_map_score
 def likelihood_field_steered(
     px, py, pt, n, bx, by, tables, inv_resolution, off_map_score, off_map_log_score, out, steer
 ):
-    """:func:`likelihood_field` and :func:`field_log_sum` in one pass over the endpoints.
+    """:func:`likelihood_field`, and in ``steer`` the sum of log pz over the beams.
 
-    ``tables[r, c]`` holds (pz^3, log pz) side by side, so both terms of a beam
-    come from one memory access.
+    The sum is a cheap stand-in for the beam model's log-likelihood that steers
+    the map-evidence draws (``MapFilter._beam_evidence``). ``tables[r, c]``
+    holds (pz^3, log pz) side by side, so both terms of a beam come from one
+    memory access.
     """
     h, w, _ = tables.shape
     m = bx.shape[0]
@@ -90,32 +92,6 @@ def likelihood_field_steered(
                 total += off_map_log_score
         out[j] = math.log(p)
         steer[j] = total
-
-
-@njit(cache=True, nogil=True, fastmath=True)
-def field_log_sum(px, py, pt, n, bx, by, log_score, inv_resolution, off_map_log_score, out):
-    """Sum over beams of log pz read from a log-likelihood field (independent beams).
-
-    The same endpoint lookup as :func:`likelihood_field`, on a table of log pz:
-    a cheap stand-in for the beam model's log-likelihood, used to steer the
-    map-evidence draws (see ``MapFilter._beam_evidence``).
-    """
-    h, w = log_score.shape
-    m = bx.shape[0]
-    for j in range(n):
-        c = math.cos(pt[j])
-        s = math.sin(pt[j])
-        x0 = px[j] * inv_resolution
-        y0 = py[j] * inv_resolution
-        total = 0.0
-        for i in range(m):
-            fx = x0 + c * bx[i] - s * by[i]
-            fy = y0 + s * bx[i] + c * by[i]
-            if fx >= 0.0 and fy >= 0.0 and fx < w and fy < h:
-                total += log_score[int(fy), int(fx)]
-            else:
-                total += off_map_log_score
-        out[j] = total
 
 
 @njit(cache=True, nogil=True)

@@ -115,8 +115,9 @@ amcl_options = _compose(
         "--max-particles",
         type=click.IntRange(1),
         default=None,
-        help="Fewest particles of the global (uniform) start, and of the KLD upper "
-        "bound; bigger maps get more (particles_per_m2, see README).",
+        help="Fewest particles of the KLD upper bound; bigger maps get more "
+        "(particles_per_m2), and the first, global update scores a denser uniform "
+        "cloud (initial_particles_per_m2; see README).",
     ),
     click.option(
         "--min-particles",

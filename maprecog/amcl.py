@@ -201,27 +201,27 @@ class MapFilter:
         )
         mode = 0 if p.laser_model_type == "likelihood_field" else 1
         self.dist = dist
-        self.score = sensor.score_table(dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, mode)
+        score = sensor.score_table(dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, mode)
         far = np.full((1, 1), p.laser_likelihood_max_dist, dtype=np.float32)
         self.off_map_score = float(
             sensor.score_table(far, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, mode)[0, 0]
         )
         if mode == 0:
             log_score = sensor.score_table(dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1)
-            self.score_tables = np.ascontiguousarray(np.stack((self.score, log_score), -1))
+            self.score_tables = np.ascontiguousarray(np.stack((score, log_score), -1))
             self.off_map_log_score = float(
                 sensor.score_table(far, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1)[0, 0]
             )
         else:
+            self.score = score
             self.scratch = np.empty(
                 (p.initial_count(grid.free_area), p.max_beams + 1), dtype=np.float32
             )
             self.counts = np.empty(p.max_beams + 1, dtype=np.int64)
 
     def _build_range_table(self) -> None:
-        """An all-zero (nothing cast yet) range table, if its address space is affordable."""
+        """An all-zero (nothing cast yet) range table, unless it would exceed RANGE_TABLE_LIMIT."""
         grid = self.grid
-        self.range_table = None
         cells = grid.width * grid.height
         if cells * RANGE_TABLE_BINS * 2 > RANGE_TABLE_LIMIT:
             return

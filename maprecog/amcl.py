@@ -28,8 +28,8 @@ MIN_BEAM_CHUNK = 64
 # Particles on which the map evidence is scored with the beam model.
 EVIDENCE_SAMPLES = 256
 # The beam model's memoised ray casts: directions over the circle (2 degrees
-# apart), and the largest table (cells x directions x 2 bytes) beyond which every
-# ray is marched instead.
+# apart), and the largest table (blocks of 2 x 2 cells x directions x 2 bytes)
+# beyond which every ray is marched instead.
 RANGE_TABLE_BINS = 180
 RANGE_TABLE_LIMIT = 1 << 30
 
@@ -222,7 +222,7 @@ class MapFilter:
     def _build_range_table(self) -> None:
         """An all-zero (nothing cast yet) range table, unless it would exceed RANGE_TABLE_LIMIT."""
         grid = self.grid
-        cells = grid.width * grid.height
+        cells = ((grid.width + 1) // 2) * ((grid.height + 1) // 2)
         if cells * RANGE_TABLE_BINS * 2 > RANGE_TABLE_LIMIT:
             return
         # Zeroed up front: pages the system zeroes on first touch cost more than the casts

@@ -401,12 +401,13 @@ def test_sensor_models_give_finite_scores_anywhere(px, py, pt, ranges):
 
 
 def _beam_case(seed: int, n: int = 40):
-    """A random blocking map, cell-centred particles with whole-degree headings, 20 beams."""
+    """A random blocking map, particles at 2x2-cell block centres with whole-degree
+    headings (where the range table casts from), 20 beams."""
     rng = np.random.default_rng(seed)
     blocking = (rng.random((40, 50)) < 0.08).astype(np.uint8)
     res = 0.05
-    px = (rng.integers(0, 50, n) + 0.5) * res
-    py = (rng.integers(0, 40, n) + 0.5) * res
+    px = (2 * rng.integers(0, 25, n) + 1.0) * res
+    py = (2 * rng.integers(0, 20, n) + 1.0) * res
     pt = np.deg2rad(rng.integers(-180, 180, n).astype(float))
     bearings = np.deg2rad(np.arange(-90, 90, 9).astype(float))
     obs = rng.uniform(0.05, 3.0, bearings.size)
@@ -416,7 +417,7 @@ def _beam_case(seed: int, n: int = 40):
 
 @pytest.mark.parametrize("product", [False, True])
 @pytest.mark.parametrize("seed", [1, 2, 3])
-def test_cached_beam_model_matches_marching_on_cell_centres_and_whole_degrees(seed, product):
+def test_cached_beam_model_matches_marching_on_block_centres_and_whole_degrees(seed, product):
     _, block, res, px, py, pt, bearings, obs = _beam_case(seed)
     n = px.size
     args = (0.95, 0.05, 0.05, 0.05, 0.2, 0.1)
@@ -425,7 +426,7 @@ def test_cached_beam_model_matches_marching_on_cell_centres_and_whole_degrees(se
         px, py, pt, n, 0.0, 0.0, 0.0, np.cos(bearings), np.sin(bearings), obs, block, res, 4.0,
         *args, product, want,
     )  # fmt: skip
-    table = np.zeros((block.size, 360), dtype=np.uint16)
+    table = np.zeros((25 * 20, 360), dtype=np.uint16)  # one row per 2x2 block of cells
     angles = np.deg2rad(np.arange(360.0))
     calls = []
     for _ in range(2):  # the first call casts the rays, the second reads them back

@@ -354,11 +354,12 @@ def beam_cached(
 ):
     """:func:`beam` with expected ranges from a lazily filled range table.
 
-    ``table`` (cells x bins, uint16, all 0 to start) memoises the ray casts: 0
-    means not cast yet, otherwise the range in cells times ``scale``, plus one.
-    A ray starts at the centre of the laser's cell and follows the nearest of
-    the table's bins (``bin_cos.size`` over the circle), so the expected range
-    is that of a pose within half a cell and half a bin. A particle's missing
+    ``table`` (one row per block of 2 x 2 map cells, one column per bin;
+    uint16, all 0 to start) memoises the ray casts: 0 means not cast yet,
+    otherwise the range in cells times ``scale``, plus one. A ray starts at the
+    centre of the laser's block and follows the nearest of the table's bins
+    (``bin_cos.size`` over the circle), so the expected range is that of a pose
+    within a cell of the laser and half a bin of the beam. A particle's missing
     entries are marched together, four in lockstep (:func:`march_rays`); two
     threads that fill the same entry write the same value. The hit term is
     read from a table of the Gaussian over |z| in millimetres, so no beam
@@ -393,7 +394,11 @@ def beam_cached(
         ox = (px[j] + c * laser_x - s * laser_y) * inv_res
         oy = (py[j] + s * laser_x + c * laser_y) * inv_res
         if ox >= 0.0 and oy >= 0.0 and ox < w and oy < h:
-            cell = int(oy) * w + int(ox)
+            cx = int(ox) // 2
+            cy = int(oy) // 2
+            cell = cy * ((w + 1) // 2) + cx
+            from_x = min(2.0 * cx + 1.0, w - 0.5)
+            from_y = min(2.0 * cy + 1.0, h - 0.5)
             heading = (pt[j] + laser_yaw) * per_radian
             misses = 0
             for i in range(m):
@@ -409,8 +414,7 @@ def beam_cached(
                     misses += 1
             if misses > 0:
                 march_rays(
-                    block, cell % w + 0.5, cell // w + 0.5, dx[:misses], dy[:misses],
-                    max_cells, cast[:misses],
+                    block, from_x, from_y, dx[:misses], dy[:misses], max_cells, cast[:misses]
                 )  # fmt: skip
                 for k in range(misses):
                     q = int(cast[k] * scale + 0.5)

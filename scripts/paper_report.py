@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 import time
 from pathlib import Path
@@ -275,7 +276,8 @@ def render_report(sets, clouds, figures, bias, a, elapsed) -> str:
         "## The ablation, on every data set",
         "",
         "*maprecog rule*: the run decides when the leading map's belief reaches 0.95 and",
-        "that map has explained the scan (mean log beam likelihood per beam >= log 0.4)",
+        "that map has explained the scan (mean log beam likelihood per beam >= "
+        f"log {math.exp(BeliefParams().min_fit):g})",
         "at two consecutive updates. *paper rule*: the belief threshold alone",
         f"(`--min-fit {PAPER_RULE_MIN_FIT:g}`; the leader must still lead at two consecutive",
         "updates, so no run decides at update 1).",

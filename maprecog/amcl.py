@@ -366,57 +366,18 @@ class MapFilter:
     def _beam(self, laser, x, y, t, n, out, product=False) -> None:
         p = self.params
         lx, ly, lyaw = p.laser_pose
+        model = (p.z_hit, p.z_short, p.z_max, p.z_rand, p.sigma_hit, p.lambda_short, product, out)
         if self.range_table is not None:
             sensor.beam_cached(
-                x,
-                y,
-                t,
-                n,
-                lx,
-                ly,
-                lyaw,
-                laser.bearings,
-                laser.ranges,
-                self.block,
-                self.range_table,
-                self.range_scale,
-                self.bin_cos,
-                self.bin_sin,
-                self.resolution,
-                laser.range_max,
-                p.z_hit,
-                p.z_short,
-                p.z_max,
-                p.z_rand,
-                p.sigma_hit,
-                p.lambda_short,
-                product,
-                out,
-            )
-            return
-        sensor.beam(
-            x,
-            y,
-            t,
-            n,
-            lx,
-            ly,
-            lyaw,
-            laser.cos_b,
-            laser.sin_b,
-            laser.ranges,
-            self.block,
-            self.resolution,
-            laser.range_max,
-            p.z_hit,
-            p.z_short,
-            p.z_max,
-            p.z_rand,
-            p.sigma_hit,
-            p.lambda_short,
-            product,
-            out,
-        )
+                x, y, t, n, lx, ly, lyaw, laser.bearings, laser.ranges, self.block,
+                self.range_table, self.range_scale, self.bin_cos, self.bin_sin,
+                self.resolution, laser.range_max, *model,
+            )  # fmt: skip
+        else:
+            sensor.beam(
+                x, y, t, n, lx, ly, lyaw, laser.cos_b, laser.sin_b, laser.ranges, self.block,
+                self.resolution, laser.range_max, *model,
+            )  # fmt: skip
 
     def _score(self, laser: LaserFrame, n: int) -> None:
         p = self.params

@@ -234,6 +234,22 @@ def march_rays(block, ox, oy, dx, dy, max_cells, out):
             out[first + 3] = t3
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _measured_terms(obs, range_max, z_short, z_max, z_rand, lambda_short):
+    """The parts of the beam model's pz that depend only on each measured range.
+
+    (short-reading term, max-or-random floor) per beam, computed once per scan.
+    """
+    m = obs.shape[0]
+    rand = z_rand / range_max
+    short = np.empty(m)
+    floor = np.empty(m)
+    for i in range(m):
+        short[i] = z_short * lambda_short * math.exp(-lambda_short * obs[i])
+        floor[i] = z_max if obs[i] >= range_max else rand
+    return short, floor
+
+
 @njit(cache=True, nogil=True, fastmath=True)
 def beam(
     px,
@@ -270,12 +286,7 @@ def beam(
     inv_res = 1.0 / resolution
     max_cells = range_max * inv_res
     denom = 2.0 * sigma_hit * sigma_hit
-    rand = z_rand / range_max
-    short = np.empty(m)
-    floor = np.empty(m)
-    for i in range(m):
-        short[i] = z_short * lambda_short * math.exp(-lambda_short * obs[i])
-        floor[i] = z_max if obs[i] >= range_max else rand
+    short, floor = _measured_terms(obs, range_max, z_short, z_max, z_rand, lambda_short)
     dx = np.empty(m)
     dy = np.empty(m)
     cells = np.empty(m)
@@ -371,12 +382,7 @@ def beam_cached(
     per_radian = bins / (2.0 * math.pi)
     inv_res = 1.0 / resolution
     max_cells = range_max * inv_res
-    rand = z_rand / range_max
-    short = np.empty(m)
-    floor = np.empty(m)
-    for i in range(m):
-        short[i] = z_short * lambda_short * math.exp(-lambda_short * obs[i])
-        floor[i] = z_max if obs[i] >= range_max else rand
+    short, floor = _measured_terms(obs, range_max, z_short, z_max, z_rand, lambda_short)
     span = int(5.0 * sigma_hit * 1000.0) + 1
     hit = np.empty(span)
     denom = 2.0 * sigma_hit * sigma_hit

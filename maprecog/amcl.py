@@ -27,9 +27,10 @@ MIN_CHUNK = 1000
 MIN_BEAM_CHUNK = 64
 # Particles on which the map evidence is scored with the beam model.
 EVIDENCE_SAMPLES = 256
-# The beam model's memoised ray casts: directions over the circle (2 degrees
-# apart), and the largest table (blocks of 2 x 2 cells x directions x 2 bytes)
-# beyond which every ray is marched instead.
+# The beam model's memoised ray casts: blocks of 4 x 4 cells, directions over
+# the circle (2 degrees apart), and the largest table (blocks x directions x 2
+# bytes) beyond which every ray is marched instead.
+RANGE_TABLE_BLOCK = 4
 RANGE_TABLE_BINS = 180
 RANGE_TABLE_LIMIT = 1 << 30
 
@@ -222,7 +223,8 @@ class MapFilter:
     def _build_range_table(self) -> None:
         """An all-zero (nothing cast yet) range table, unless it would exceed RANGE_TABLE_LIMIT."""
         grid = self.grid
-        cells = ((grid.width + 1) // 2) * ((grid.height + 1) // 2)
+        b = RANGE_TABLE_BLOCK
+        cells = ((grid.width + b - 1) // b) * ((grid.height + b - 1) // b)
         if cells * RANGE_TABLE_BINS * 2 > RANGE_TABLE_LIMIT:
             return
         # Zeroed up front: pages the system zeroes on first touch cost more than the casts
@@ -370,7 +372,7 @@ class MapFilter:
         if self.range_table is not None:
             sensor.beam_cached(
                 x, y, t, n, lx, ly, lyaw, laser.bearings, laser.ranges, self.block,
-                self.range_table, self.range_scale, self.bin_cos, self.bin_sin,
+                self.range_table, RANGE_TABLE_BLOCK, self.range_scale, self.bin_cos, self.bin_sin,
                 self.resolution, laser.range_max, *model,
             )  # fmt: skip
         else:

@@ -432,7 +432,7 @@ def test_cached_beam_model_matches_marching_on_block_centres_and_whole_degrees(s
     for _ in range(2):  # the first call casts the rays, the second reads them back
         got = np.empty(n)
         sensor.beam_cached(
-            px, py, pt, n, 0.0, 0.0, 0.0, bearings, obs, block, table, 16.0,
+            px, py, pt, n, 0.0, 0.0, 0.0, bearings, obs, block, table, 2, 16.0,
             np.cos(angles), np.sin(angles), res, 4.0, *args, product, got,
         )  # fmt: skip
         calls.append(got)
@@ -442,3 +442,33 @@ def test_cached_beam_model_matches_marching_on_block_centres_and_whole_degrees(s
     close = np.abs(calls[0] - want) <= (0.05 if product else 0.01)
     assert close.mean() >= 0.9, np.abs(calls[0] - want).max()
     assert np.count_nonzero(table) > 0
+
+
+def test_cached_beam_model_takes_the_offset_along_the_ray_off_the_block_range():
+    # A wall at column 30 (x = 1.5 m); lasers anywhere in 4 x 4-cell blocks, facing it.
+    blocking = np.zeros((16, 40), dtype=np.uint8)
+    blocking[:, 30:] = 1
+    block = field.cell_distances(blocking)
+    res = 0.05
+    rng = np.random.default_rng(4)
+    n = 50
+    px = rng.uniform(0.1, 1.2, n)
+    py = rng.uniform(0.1, 0.7, n)
+    pt = np.zeros(n)
+    bearings = np.zeros(1)
+    angles = np.deg2rad(np.arange(0.0, 360.0, 2.0))
+    table = np.zeros((4 * 10, angles.size), dtype=np.uint16)
+    # Each laser measures its true distance to the wall, so pz is at its peak (z = 0);
+    # read from its block's centre instead, up to 2 cells (0.1 m) nearer or farther,
+    # log pz would be up to 0.12 lower.
+    obs = 1.5 - px
+    got = np.empty(n)
+    for j in range(n):
+        sensor.beam_cached(
+            px[j : j + 1], py[j : j + 1], pt[j : j + 1], 1, 0.0, 0.0, 0.0, bearings,
+            obs[j : j + 1], block, table, 4, 16.0, np.cos(angles), np.sin(angles), res,
+            4.0, 0.95, 0.05, 0.05, 0.05, 0.2, 0.1, True, got[j : j + 1],
+        )  # fmt: skip
+    peak = math.log(0.95 + 0.05 / 4.0)
+    # Marching stops within half a cell past the wall's edge (z down to -0.025 m).
+    assert np.all(np.abs(got - peak) < 0.01), np.abs(got - peak).max()

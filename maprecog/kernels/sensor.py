@@ -336,6 +336,26 @@ def reweight(w, loglik, n):
     return top + math.log(total)
 
 
+@njit(cache=True, nogil=True)
+def _hit_table(z_hit, sigma_hit):
+    """The beam model's hit term at |z| = 0, 1, 2, ... mm out to 5 sigma, then one 0."""
+    span = int(5.0 * sigma_hit * 1000.0) + 1
+    hit = np.zeros(span + 1)
+    denom = 2.0 * sigma_hit * sigma_hit
+    for k in range(span):
+        hit[k] = z_hit * math.exp(-((k * 0.001) ** 2) / denom)
+    return hit
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cached_pz(measured, expected_cells, resolution, hit, short, floor):
+    """pz of one beam, the hit term read from ``hit`` (selects, no branches: the
+    sign of z is a coin toss per beam)."""
+    z = measured - expected_cells * resolution
+    k = min(int(abs(z) * 1000.0 + 0.5), hit.shape[0] - 1)
+    return floor + hit[k] + (short if z < 0.0 else 0.0)
+
+
 @njit(cache=True, nogil=True, fastmath=True)
 def beam_cached(
     px,
@@ -349,6 +369,7 @@ def beam_cached(
     obs,
     block,
     table,
+    block_cells,
     scale,
     bin_cos,
     bin_sin,
@@ -365,32 +386,39 @@ def beam_cached(
 ):
     """:func:`beam` with expected ranges from a lazily filled range table.
 
-    ``table`` (one row per block of 2 x 2 map cells, one column per bin;
-    uint16, all 0 to start) memoises the ray casts: 0 means not cast yet,
-    otherwise the range in cells times ``scale``, plus one. A ray starts at the
-    centre of the laser's block and follows the nearest of the table's bins
-    (``bin_cos.size`` over the circle), so the expected range is that of a pose
-    within a cell of the laser and half a bin of the beam. A particle's missing
-    entries are marched together, four in lockstep (:func:`march_rays`); two
-    threads that fill the same entry write the same value. The hit term is
-    read from a table of the Gaussian over |z| in millimetres, so no beam
-    calls exp.
+    ``table`` (one row per square block of ``block_cells`` x ``block_cells``
+    map cells, row-major over the blocks, one column per bin; uint16, all 0 to
+    start) memoises the ray casts: 0 means not cast yet, otherwise the range in
+    cells times ``scale``, plus one. A ray starts at the centre of its block and
+    follows the nearest of the table's bins (``bin_cos.size`` over the circle).
+    A particle's laser sits up to a block's half-diagonal off that centre; its
+    offset along the ray is taken off the tabled range, which is exact for a
+    wall square to the ray, so the error left is the offset across the ray and
+    half a bin of direction. A particle's missing entries are marched together,
+    four in lockstep (:func:`march_rays`); two threads that fill the same entry
+    write the same value. The hit term is read from a table of the Gaussian
+    over |z| in millimetres, so no beam calls exp.
     """
     m = obs.shape[0]
     h, w = block.shape
+    blocks_x = (w + block_cells - 1) // block_cells
+    half = 0.5 * block_cells
     bins = bin_cos.shape[0]
     per_radian = bins / (2.0 * math.pi)
     inv_res = 1.0 / resolution
     max_cells = range_max * inv_res
     short, floor = _measured_terms(obs, range_max, z_short, z_max, z_rand, lambda_short)
-    span = int(5.0 * sigma_hit * 1000.0) + 1
-    hit = np.empty(span)
-    denom = 2.0 * sigma_hit * sigma_hit
-    for k in range(span):
-        hit[k] = z_hit * math.exp(-((k * 0.001) ** 2) / denom)
+    hit = _hit_table(z_hit, sigma_hit)
+    # A beam's bin is heading + bearing, in bins, rounded, modulo bins. With the
+    # heading taken modulo bins first, adding bins to the bearing keeps the sum
+    # positive for int(), and two conditional subtractions wrap it.
+    beam_bins = np.empty(m)
+    for i in range(m):
+        beam_bins[i] = bearings[i] * per_radian + 0.5 + bins
+    inv_scale = 1.0 / scale
     expected = np.empty(m)
+    beam_bin = np.empty(m, dtype=np.int64)
     missing = np.empty(m, dtype=np.int64)
-    miss_bin = np.empty(m, dtype=np.int64)
     dx = np.empty(m)
     dy = np.empty(m)
     cast = np.empty(m)
@@ -400,21 +428,28 @@ def beam_cached(
         ox = (px[j] + c * laser_x - s * laser_y) * inv_res
         oy = (py[j] + s * laser_x + c * laser_y) * inv_res
         if ox >= 0.0 and oy >= 0.0 and ox < w and oy < h:
-            cx = int(ox) // 2
-            cy = int(oy) // 2
-            cell = cy * ((w + 1) // 2) + cx
-            from_x = min(2.0 * cx + 1.0, w - 0.5)
-            from_y = min(2.0 * cy + 1.0, h - 0.5)
+            cx = int(ox) // block_cells
+            cy = int(oy) // block_cells
+            cell = cy * blocks_x + cx
+            from_x = min(cx * block_cells + half, w - 0.5)
+            from_y = min(cy * block_cells + half, h - 0.5)
+            off_x = ox - from_x
+            off_y = oy - from_y
             heading = (pt[j] + laser_yaw) * per_radian
+            heading -= bins * math.floor(heading / bins)
             misses = 0
             for i in range(m):
-                b = int(math.floor(heading + bearings[i] * per_radian + 0.5)) % bins
+                b = int(heading + beam_bins[i])
+                b = b - bins if b >= bins else b
+                b = b - bins if b >= bins else b
                 stored = table[cell, b]
                 if stored != 0:
-                    expected[i] = (stored - 1) / scale
+                    r = (stored - 1) * inv_scale
+                    along = off_x * bin_cos[b] + off_y * bin_sin[b]
+                    expected[i] = max(r - along, 0.0) if r < max_cells else r
                 else:
                     missing[misses] = i
-                    miss_bin[misses] = b
+                    beam_bin[misses] = b
                     dx[misses] = bin_cos[b]
                     dy[misses] = bin_sin[b]
                     misses += 1
@@ -424,17 +459,33 @@ def beam_cached(
                 )  # fmt: skip
                 for k in range(misses):
                     q = int(cast[k] * scale + 0.5)
-                    table[cell, miss_bin[k]] = np.uint16(q + 1)
-                    expected[missing[k]] = q / scale
+                    table[cell, beam_bin[k]] = np.uint16(q + 1)
+                    r = q * inv_scale
+                    along = off_x * dx[k] + off_y * dy[k]
+                    expected[missing[k]] = max(r - along, 0.0) if r < max_cells else r
         else:
             for i in range(m):
                 expected[i] = max_cells
-        total = 0.0 if product else 1.0
-        for i in range(m):
-            z = obs[i] - expected[i] * resolution
-            k = int(abs(z) * 1000.0 + 0.5)
-            pz = floor[i] + (hit[k] if k < span else 0.0)
-            if z < 0.0:
-                pz += short[i]
-            total += math.log(pz) if product else pz * pz * pz
-        out[j] = total if product else math.log(total)
+        if product:
+            total = 0.0
+            for i in range(m):
+                total += math.log(
+                    _cached_pz(obs[i], expected[i], resolution, hit, short[i], floor[i])
+                )
+            out[j] = total
+        else:
+            # Two sums, so the adds of successive beams need not wait on each other.
+            even = odd = 0.0
+            for i in range(0, m - 1, 2):
+                pz = _cached_pz(obs[i], expected[i], resolution, hit, short[i], floor[i])
+                even += pz * pz * pz
+                pz = _cached_pz(
+                    obs[i + 1], expected[i + 1], resolution, hit, short[i + 1], floor[i + 1]
+                )
+                odd += pz * pz * pz
+            if m % 2 == 1:
+                pz = _cached_pz(
+                    obs[m - 1], expected[m - 1], resolution, hit, short[m - 1], floor[m - 1]
+                )
+                even += pz * pz * pz
+            out[j] = math.log(1.0 + even + odd)

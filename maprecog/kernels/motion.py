@@ -24,7 +24,18 @@ def angle_diff(a, b):
 
 @njit(cache=True, nogil=True, inline="always")
 def wrap_angle(a):
-    return math.atan2(math.sin(a), math.cos(a))
+    """``a`` moved into [-pi, pi] by whole turns: two compares where atan2(sin, cos) costs ~60 ns.
+
+    Particle headings are wrapped after every motion step, so ``a`` is within a
+    turn or two; anything farther (or not finite) takes the atan2 route.
+    """
+    if not abs(a) < 4.0 * math.pi:
+        return math.atan2(math.sin(a), math.cos(a))
+    while a > math.pi:
+        a -= 2.0 * math.pi
+    while a < -math.pi:
+        a += 2.0 * math.pi
+    return a
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -62,9 +73,9 @@ def sample_differential(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4,
         old, new, alpha1, alpha2, alpha3, alpha4
     )
     for j in range(n):
-        rot1_hat = angle_diff(rot1, gaussian(state, sd_rot1))
+        rot1_hat = wrap_angle(rot1 - gaussian(state, sd_rot1))
         trans_hat = trans - gaussian(state, sd_trans)
-        rot2_hat = angle_diff(rot2, gaussian(state, sd_rot2))
+        rot2_hat = wrap_angle(rot2 - gaussian(state, sd_rot2))
         heading = pt[j] + rot1_hat
         px[j] += trans_hat * math.cos(heading)
         py[j] += trans_hat * math.sin(heading)

@@ -429,7 +429,7 @@ def likelihood_field_update_row(settings: Settings, building: Building) -> Row:
                     times[f"evidence {label}"].append(end - middle)
                 if label == "1" and i >= settings.warmup_scans:
                     start = time.perf_counter()
-                    flt._score(frame, flt.n)
+                    flt._scorer(frame)[0](0, flt.n)
                     kernel.append(time.perf_counter() - start)
             old = odom
     ms = {label: median_ms(values) for label, values in times.items()}

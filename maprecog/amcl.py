@@ -165,6 +165,7 @@ class MapFilter:
         table = _next_power_of_two(2 * cap + 1)
         self.keys = np.empty(table, dtype=np.int64)
         self.parent = np.empty(table, dtype=np.int64)
+        self.used_slots = np.empty(table, dtype=np.int64)
         self.slot_of = np.empty(cap, dtype=np.int64)
         self.cluster_w = np.empty(table)
         self.cluster_sums = np.empty((table, 6))
@@ -241,9 +242,17 @@ class MapFilter:
         """Motion (unless first), sensor, reweight, resample (per interval), statistics."""
         p = self.params
         n = self.n
-        if odom_old is not None:
-            self._move(odom_old, odom_new, n)
-        self._score(laser, n)
+        move = None if odom_old is None else self._mover(odom_old, odom_new, n)
+        score, min_chunk = self._scorer(laser)
+        if min_chunk is None:
+            if move is not None:
+                self._in_chunks(n, move)
+            score(0, n)
+        elif move is None:
+            self._in_chunks(n, score, min_chunk)
+        else:
+            # One hand-off per chunk for both steps: waking a thread costs ~90 us here.
+            self._in_chunks(n, lambda a, b: (move(a, b), score(a, b)), min_chunk)
         filter_evidence = sensor.reweight(self.w, self.loglik, n)
         map_evidence, fit = self._beam_evidence(laser, n, filter_evidence)
         random_prob = self._recovery_probability(filter_evidence)
@@ -260,6 +269,7 @@ class MapFilter:
             self.keys,
             self.parent,
             self.slot_of,
+            self.used_slots,
             self.cluster_w,
             self.cluster_sums,
             self.summary,
@@ -279,8 +289,8 @@ class MapFilter:
             covariance=cov,
         )
 
-    def _move(self, odom_old: np.ndarray, odom_new: np.ndarray, n: int) -> None:
-        """Sample the motion model for every particle, in chunks across the pool if there is one.
+    def _mover(self, odom_old: np.ndarray, odom_new: np.ndarray, n: int):
+        """``move(a, b)``: the motion model sampled for particles a..b-1; advances the generator.
 
         Every particle takes the same number of draws, so each chunk starts the
         generator where a single pass would have reached its first particle.
@@ -294,13 +304,13 @@ class MapFilter:
             sample, draws = motion.sample_omnidirectional, motion.omnidirectional_draws
         per_particle = int(draws(odom_old, odom_new, *alphas))
         state = self.state
+        self.state = rng.skipped(state, n * per_particle)
 
         def move(a: int, b: int) -> None:
             start = rng.skipped(state, a * per_particle)
             sample(self.x[a:b], self.y[a:b], self.t[a:b], b - a, odom_old, odom_new, *alphas, start)
 
-        self._in_chunks(n, move)
-        self.state = rng.skipped(state, n * per_particle)
+        return move
 
     def _beam_evidence(
         self, laser: LaserFrame, n: int, filter_evidence: float
@@ -381,24 +391,24 @@ class MapFilter:
                 self.resolution, laser.range_max, *model,
             )  # fmt: skip
 
-    def _score(self, laser: LaserFrame, n: int) -> None:
+    def _scorer(self, laser: LaserFrame):
+        """(``score(a, b)`` writing particles a..b-1's log-likelihoods, the fewest particles
+        worth a chunk of their own or None when the model must see the whole cloud at once).
+        """
         p = self.params
         inv = 1.0 / self.resolution
         if p.laser_model_type == "beam":
-            self._in_chunks(
-                n,
-                lambda a, b: self._beam(
-                    laser, self.x[a:b], self.y[a:b], self.t[a:b], b - a, self.loglik[a:b]
-                ),
-                MIN_BEAM_CHUNK,
-            )
-            return
+
+            def beam(a: int, b: int) -> None:
+                self._beam(laser, self.x[a:b], self.y[a:b], self.t[a:b], b - a, self.loglik[a:b])
+
+            return beam, MIN_BEAM_CHUNK
         bx = laser.valid_x * inv
         by = laser.valid_y * inv
         if p.laser_model_type == "likelihood_field":
-            self._in_chunks(
-                n,
-                lambda a, b: sensor.likelihood_field_steered(
+
+            def field(a: int, b: int) -> None:
+                sensor.likelihood_field_steered(
                     self.x[a:b],
                     self.y[a:b],
                     self.t[a:b],
@@ -411,14 +421,17 @@ class MapFilter:
                     self.off_map_log_score,
                     self.loglik[a:b],
                     self.steer[a:b],
-                ),
-            )
-        else:
+                )
+
+            return field, MIN_CHUNK
+
+        def field_prob(a: int, b: int) -> None:
+            # Beam skipping counts over the whole cloud, so this one is never split.
             sensor.likelihood_field_prob(
                 self.x,
                 self.y,
                 self.t,
-                n,
+                b,
                 bx,
                 by,
                 self.score,
@@ -434,11 +447,13 @@ class MapFilter:
                 self.loglik,
             )
 
+        return field_prob, None
+
     def _in_chunks(self, n: int, score, min_chunk: int = MIN_CHUNK) -> None:
         """Run ``score(a, b)`` over particles a..b-1, split across the chunk pool if there is one.
 
         Only per-particle kernels whose result does not depend on where a chunk
-        starts are split (see :meth:`_move` for the random draws), so the result
+        starts are split (see :meth:`_mover` for the random draws), so the result
         is the same for any number of chunks.
         """
         chunks = self.chunks

@@ -283,6 +283,7 @@ def test_cloud_stats_match_reference_and_pick_heaviest_cluster():
         np.empty(table, np.int64),
         np.empty(table, np.int64),
         np.empty(400, np.int64),
+        np.empty(table, np.int64),
         np.empty(table),
         np.empty((table, 6)),
         out,

@@ -33,30 +33,34 @@ def _find(parent, a):
 
 
 @njit(cache=True, nogil=True)
-def cloud_stats(px, py, pt, w, n, keys, parent, slot_of, cluster_w, cluster_sums, out):
+def cloud_stats(px, py, pt, w, n, keys, parent, slot_of, used, cluster_w, cluster_sums, out):
     """Fill ``out`` (14 floats) and return the number of clusters.
 
     out[0:3]: mean (x, y, yaw) of the heaviest cluster; out[3:6]: mean of the
     whole set; out[6:9]: var x, var y, var yaw; out[9]: cov xy; out[10]: weight
     share of the heaviest cluster; out[11:13]: its var x and var y; out[13]:
     the number of occupied histogram bins. Scratch:
-    ``keys`` as in kld_resample, ``parent``/``cluster_w`` buffers of the table's
-    size, ``slot_of`` (>= n), ``cluster_sums`` (table size, 6).
+    ``keys`` as in kld_resample, ``parent``/``used``/``cluster_w`` buffers of the
+    table's size, ``slot_of`` (>= n), ``cluster_sums`` (table size, 6). After
+    the hashing pass only the occupied slots (listed in ``used``) are visited.
     """
     keys[:] = _EMPTY
     shift = table_shift(keys.shape[0])
+    bins = 0
     for j in range(n):
         key = bin_key(px[j], py[j], pt[j])
         slot = table_slot(keys, key, shift)
         if keys[slot] == _EMPTY:
             keys[slot] = key
+            parent[slot] = slot
+            cluster_w[slot] = 0.0
+            for k in range(6):
+                cluster_sums[slot, k] = 0.0
+            used[bins] = slot
+            bins += 1
         slot_of[j] = slot
-    size = keys.shape[0]
-    for s in range(size):
-        parent[s] = s
-    for s in range(size):
-        if keys[s] == _EMPTY:
-            continue
+    for u in range(bins):
+        s = used[u]
         bx, by, bt = unpack_key(keys[s])
         for ddx, ddy, ddt in _HALF_NEIGHBOURS:
             nt = (bt + ddt) % YAW_BINS
@@ -67,10 +71,6 @@ def cloud_stats(px, py, pt, w, n, keys, parent, slot_of, cluster_w, cluster_sums
                 rb = _find(parent, other)
                 if ra != rb:
                     parent[max(ra, rb)] = min(ra, rb)
-    for s in range(size):
-        cluster_w[s] = 0.0
-        for k in range(6):
-            cluster_sums[s, k] = 0.0
     sw = sx = sy = sxx = syy = sxy = sc = ss = 0.0
     for j in range(n):
         wj = w[j]
@@ -92,12 +92,16 @@ def cloud_stats(px, py, pt, w, n, keys, parent, slot_of, cluster_w, cluster_sums
         sxy += wj * px[j] * py[j]
         sc += wj * c
         ss += wj * s_
+    # A cluster's root is its lowest slot; ties in weight go to the lowest root.
     best = -1
     clusters = 0
-    for s in range(size):
-        if keys[s] != _EMPTY and _find(parent, s) == s:
+    for u in range(bins):
+        s = used[u]
+        if _find(parent, s) == s:
             clusters += 1
-            if best < 0 or cluster_w[s] > cluster_w[best]:
+            if best < 0 or cluster_w[s] > cluster_w[best] or (
+                cluster_w[s] == cluster_w[best] and s < best
+            ):
                 best = s
     bw = cluster_w[best]
     out[0] = cluster_sums[best, 0] / bw
@@ -116,9 +120,5 @@ def cloud_stats(px, py, pt, w, n, keys, parent, slot_of, cluster_w, cluster_sums
     out[10] = bw / sw
     out[11] = max(cluster_sums[best, 4] / bw - out[0] * out[0], 0.0)
     out[12] = max(cluster_sums[best, 5] / bw - out[1] * out[1], 0.0)
-    bins = 0
-    for s in range(size):
-        if keys[s] != _EMPTY:
-            bins += 1
     out[13] = bins
     return clusters

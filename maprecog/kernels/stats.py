@@ -99,8 +99,10 @@ def cloud_stats(px, py, pt, w, n, keys, parent, slot_of, used, cluster_w, cluste
         s = used[u]
         if _find(parent, s) == s:
             clusters += 1
-            if best < 0 or cluster_w[s] > cluster_w[best] or (
-                cluster_w[s] == cluster_w[best] and s < best
+            if (
+                best < 0
+                or cluster_w[s] > cluster_w[best]
+                or (cluster_w[s] == cluster_w[best] and s < best)
             ):
                 best = s
     bw = cluster_w[best]

@@ -18,7 +18,7 @@ import numpy as np
 from maprecog.config import AmclParams
 from maprecog.errors import MapError
 from maprecog.grid import OccupancyGrid
-from maprecog.kernels import field, motion, resample, rng, sensor, stats
+from maprecog.kernels import evidence, field, motion, resample, rng, sensor, stats
 from maprecog.scans import ScanGeometry
 
 # Fewest particles worth a chunk of their own on another thread: for the
@@ -161,6 +161,7 @@ class MapFilter:
         self.w = np.empty(start)
         self.loglik = np.empty(start)
         self.steer = np.empty(start)
+        self.proposal = np.empty(start)
         self.positions = np.empty(_next_power_of_two(cap), dtype=np.int64)
         table = _next_power_of_two(2 * cap + 1)
         self.keys = np.empty(table, dtype=np.int64)
@@ -344,18 +345,11 @@ class MapFilter:
                 # own likelihood is already a sum of log pz (over the beams it keeps).
                 self.steer[:n] = self.loglik[:n]
             log_g = self.steer
-            log_g[:n] *= temp
-            # Prior weight times g, from the posterior: w_post * g / l.
-            shift = log_g[:n] - self.loglik[:n]
-            top = float(shift.max())
-            proposal = self.w[:n] * np.exp(shift - top)
-            total = float(proposal.sum())
-            proposal /= total
-            base = filter_evidence + top + math.log(total)
+            shift = evidence.steered_proposal(self.w, self.loglik, log_g, n, temp, self.proposal)
+            base = filter_evidence + shift
+            proposal = self.proposal
         index = resample.systematic_indices(proposal, n, k, self.state)
-        self._ex[:k] = self.x[index]
-        self._ey[:k] = self.y[index]
-        self._et[:k] = self.t[index]
+        evidence.gather_poses(index, self.x, self.y, self.t, self._ex, self._ey, self._et)
         self._in_chunks(
             k,
             lambda a, b: self._beam(
@@ -369,11 +363,8 @@ class MapFilter:
             ),
             MIN_BEAM_CHUNK,
         )
-        fit = float(self._eloglik[:k].max()) / laser.ranges.size
-        ratios = self._eloglik[:k] * temp - log_g[index]
-        top = float(ratios.max())
-        evidence = base + top + math.log(float(np.mean(np.exp(ratios - top))))
-        return evidence, fit
+        log_mean, best = evidence.log_mean_ratio(self._eloglik, k, temp, log_g, index)
+        return base + log_mean, best / laser.ranges.size
 
     def _beam(self, laser, x, y, t, n, out, product=False) -> None:
         p = self.params
@@ -515,6 +506,6 @@ class MapFilter:
         if self._nx.size > self.capacity:
             cap = self.capacity
             self._nx, self._ny, self._nt = (np.empty(cap) for _ in range(3))
-            self.w, self.loglik, self.steer = (np.empty(cap) for _ in range(3))
+            self.w, self.loglik, self.steer, self.proposal = (np.empty(cap) for _ in range(4))
         self.n = int(count)
         self.w[:count] = 1.0 / count

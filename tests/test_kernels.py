@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from maprecog.kernels import field, motion, resample, rng, sensor, stats
+from maprecog.kernels import evidence, field, motion, resample, rng, sensor, stats
 
 
 def _state(seed: int = 1) -> np.ndarray:
@@ -473,3 +473,35 @@ def test_cached_beam_model_takes_the_offset_along_the_ray_off_the_block_range():
     peak = math.log(0.95 + 0.05 / 4.0)
     # Marching stops within half a cell past the wall's edge (z down to -0.025 m).
     assert np.all(np.abs(got - peak) < 0.01), np.abs(got - peak).max()
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(1, 60),
+    st.floats(0.01, 1.0),
+    st.integers(0, 2**32 - 1),
+)
+def test_steered_proposal_is_prior_weight_times_tempered_g(n, temperature, seed):
+    rng_ = np.random.default_rng(seed)
+    w = rng_.random(n) + 1e-3
+    w /= w.sum()
+    loglik = rng_.uniform(0.0, 4.0, n)
+    log_g = rng_.uniform(-400.0, 0.0, n)
+    want_g = log_g * temperature
+    weights = w * np.exp(want_g - loglik - (want_g - loglik).max())
+    want_shift = (want_g - loglik).max() + np.log(weights.sum())
+    proposal = np.empty(n)
+    shift = evidence.steered_proposal(w, loglik, log_g, n, temperature, proposal)
+    np.testing.assert_allclose(log_g, want_g)
+    np.testing.assert_allclose(proposal, weights / weights.sum(), rtol=1e-9)
+    assert shift == pytest.approx(want_shift, rel=1e-12, abs=1e-9)
+
+
+def test_log_mean_ratio_is_the_importance_weighted_evidence():
+    rng_ = np.random.default_rng(8)
+    log_g = rng_.uniform(-50.0, 0.0, 30)
+    index = rng_.integers(0, 30, 12)
+    b = rng_.uniform(-300.0, -20.0, 12)
+    log_mean, best = evidence.log_mean_ratio(b, 12, 0.1, log_g, index)
+    assert log_mean == pytest.approx(np.log(np.mean(np.exp(0.1 * b - log_g[index]))))
+    assert best == b.max()

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+import signal
 import sys
+import threading
 
 import click
 
@@ -301,6 +303,31 @@ class _Bar:
 
     def advance(self) -> None:
         self.bar.update(1)
+
+
+@contextlib.contextmanager
+def interrupt_requests():
+    """A callable that tells whether Ctrl-C (SIGINT) was pressed since the block began.
+
+    The handler still raises KeyboardInterrupt, to break a blocking read of a
+    stream, but also records the request, so a KeyboardInterrupt that C code
+    swallowed (it happens) still ends the run as interrupted. Outside the main
+    thread, where no handler can be installed, Python's default stays.
+    """
+    pressed = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield pressed.is_set
+        return
+
+    def on_sigint(signum, frame):
+        pressed.set()
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield pressed.is_set
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @contextlib.contextmanager

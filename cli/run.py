@@ -11,6 +11,7 @@ from maprecog_cli.options import (
     amcl_options,
     belief_options,
     build_run_params,
+    interrupt_requests,
     likelihood_option,
     maps_option,
     output_options,
@@ -82,7 +83,7 @@ def run(
     def emit_step(record) -> None:
         dump_json({"type": "step", **step_to_dict(record)}, sys.stdout, indent=None)
 
-    with progress_bar(progress and not jsonl, scans) as bar:
+    with progress_bar(progress and not jsonl, scans) as bar, interrupt_requests() as pressed:
         # With --jsonl every update is printed as it happens, so the final document
         # leaves the history out and memory stays bounded on an endless stream.
         result = recognise(
@@ -91,6 +92,7 @@ def run(
             params,
             on_step=emit_step if jsonl else None,
             keep_history=not jsonl or plot is not None,
+            stop_requested=pressed,
         )
     if skipped:
         result.warnings.append(

@@ -304,6 +304,7 @@ def recognise(
     params: RunParams | None = None,
     on_step: Callable[[StepRecord], None] | None = None,
     keep_history: bool = True,
+    stop_requested: Callable[[], bool] | None = None,
 ) -> Recognition:
     """Run recognition over a scan stream; stop early once decided (unless --no-stop).
 
@@ -312,6 +313,10 @@ def recognise(
 
     A stream cut off in the middle of its last row (a live pipe that was closed)
     ends the run with the results so far and a warning; Ctrl-C does the same.
+    ``stop_requested`` is asked after every scan and at the end: a caller whose
+    SIGINT handler records the request (the CLI's does) gets an interrupted result
+    even when the KeyboardInterrupt was lost, as it can be when it is raised
+    inside C code that clears errors.
     """
     recogniser = Recogniser(grids, params or RunParams(), keep_history)
     interrupted = False
@@ -321,7 +326,7 @@ def recognise(
             record = recogniser.feed(scan)
             if record is not None and on_step is not None:
                 on_step(record)
-            if recogniser.finished:
+            if recogniser.finished or (stop_requested is not None and stop_requested()):
                 break
     except TruncatedRowError as err:
         warnings.append(f"{err}; results are for the scans before it")
@@ -329,6 +334,7 @@ def recognise(
         interrupted = True
     finally:
         recogniser.close()
+    interrupted = interrupted or (stop_requested is not None and stop_requested())
     return recogniser.result(interrupted=interrupted, warnings=warnings + recogniser.observations())
 
 

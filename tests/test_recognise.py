@@ -138,3 +138,25 @@ def test_map_evidence_of_a_global_start_matches_the_exact_cloud_average():
     exact = tempered.max() + math.log(float(np.mean(np.exp(tempered - tempered.max()))))
     step = flt.update(None, np.array(scan.odom), laser)
     assert abs(step.log_evidence - exact) < 0.3, (step.log_evidence, exact)
+
+
+def test_a_recorded_stop_request_ends_the_run_as_interrupted():
+    # Ctrl-C whose KeyboardInterrupt never surfaced: the handler's record still counts.
+    grids = read_maps([REPO / "maps" / "study.yaml", REPO / "maps" / "garage.yaml"])
+    scans = list(open_scans(REPO / "scans" / "study.csv"))
+    seen = []
+
+    def stop_after_five() -> bool:
+        return len(seen) >= 5
+
+    def counted():
+        for scan in scans:
+            seen.append(scan)
+            yield scan
+
+    params = RunParams(belief=BeliefParams(stop=False))
+    result = recognise(grids, counted(), params, stop_requested=stop_after_five)
+    assert result.interrupted
+    assert len(seen) == 5 < len(scans)
+    whole = recognise(grids, iter(scans), params, stop_requested=lambda: False)
+    assert not whole.interrupted

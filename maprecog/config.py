@@ -66,7 +66,7 @@ class AmclParams:
     # Motion model (nav2: robot_model_type).
     robot_model_type: str = "differential"
     alpha1: float = 0.02  # rotation noise from rotation
-    alpha2: float = 0.02  # rotation noise from translation
+    alpha2: float = 0.002  # rotation noise from translation
     alpha3: float = 0.02  # translation noise from translation
     alpha4: float = 0.02  # translation noise from rotation
     alpha5: float = 0.2  # strafe noise from translation (omnidirectional only)

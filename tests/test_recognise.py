@@ -85,6 +85,18 @@ def test_no_stop_keeps_updating_and_the_pose_converges(radish):
     assert _position_error(result, scans) < 0.5
 
 
+def test_fast_campus_window_is_localised_and_ranks_its_map_first(radish):
+    # 66 m in 60 scans over 31,000 m^2 of free space: with alpha2 0.02 the cloud's
+    # headings spread about 10 degrees an update, the campus filter was never
+    # localised and the indoor freiburg-079 map led at the end.
+    maps = [radish / name / "map.yaml" for name in ("freiburg-campus", "freiburg-079")]
+    window = radish / "freiburg-campus" / "segments" / "freiburg-campus" / "2.csv"
+    scans = list(open_scans(window))
+    result = recognise(read_maps(maps), scans, RunParams(belief=BeliefParams(stop=False)))
+    assert result.winner == "freiburg-campus"
+    assert _position_error(result, scans) < 1.0
+
+
 def test_robot_that_never_moves_gets_one_update_and_no_decision():
     grids = read_maps([REPO / "maps"])
     first = next(iter(open_scans(REPO / "scans" / "study.csv")))

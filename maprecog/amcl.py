@@ -245,15 +245,14 @@ class MapFilter:
         n = self.n
         move = None if odom_old is None else self._mover(odom_old, odom_new, n)
         score, min_chunk = self._scorer(laser)
-        if min_chunk is None:
+        if min_chunk is None:  # the model scores the whole cloud at once
             if move is not None:
                 self._in_chunks(n, move)
             score(0, n)
-        elif move is None:
-            self._in_chunks(n, score, min_chunk)
         else:
             # One hand-off per chunk for both steps: waking a thread costs ~90 us here.
-            self._in_chunks(n, lambda a, b: (move(a, b), score(a, b)), min_chunk)
+            step = score if move is None else (lambda a, b: (move(a, b), score(a, b)))
+            self._in_chunks(n, step, min_chunk)
         filter_evidence = sensor.reweight(self.w, self.loglik, n)
         map_evidence, fit = self._beam_evidence(laser, n, filter_evidence)
         random_prob = self._recovery_probability(filter_evidence)

@@ -67,13 +67,14 @@ class Settings:
     kernel_repeats: int
     resample_repeats: int
     recognition_updates: int
+    recognition_rounds: int
     process_repeats: int
 
     @classmethod
     def make(cls, quick: bool) -> Settings:
         if quick:
-            return cls(2, 8, (500, 2000, 5000, 20000), 50_000, 3, 5, 5, 1)
-        return cls(5, 40, (500, 2000, 5000, 20000), 200_000, 15, 25, 20, 3)
+            return cls(2, 8, (500, 2000, 5000, 20000), 50_000, 3, 5, 5, 1, 1)
+        return cls(5, 40, (500, 2000, 5000, 20000), 200_000, 15, 25, 20, 3, 3)
 
 
 @dataclass(frozen=True)
@@ -514,10 +515,18 @@ def recognition_rows(settings: Settings) -> list[Row]:
         log(f"4: recognition step, {count} maps")
         picks = [bundled[i % len(bundled)] for i in range(count)]
         grids = [dataclasses.replace(g, name=f"{g.name}-{i}") for i, g in enumerate(picks)]
-        ms, cores = {}, ""
-        for threads in (1, 2):
-            ms[threads], cpu, wall = step_ms(grids, scans, threads, settings.recognition_updates)
-            cores = cores_text(cpu, wall)
+        # Rounds alternate which side goes first; a busy spell of this shared machine
+        # then spoils one round's figure, not the median over the rounds.
+        medians: dict[int, list[float]] = {1: [], 2: []}
+        cpu_two = wall_two = 0.0
+        for r in range(settings.recognition_rounds):
+            for threads in (1, 2) if r % 2 == 0 else (2, 1):
+                median, cpu, wall = step_ms(grids, scans, threads, settings.recognition_updates)
+                medians[threads].append(median)
+                if threads == 2:
+                    cpu_two, wall_two = cpu_two + cpu, wall_two + wall
+        ms = {threads: statistics.median(values) for threads, values in medians.items()}
+        cores = cores_text(cpu_two, wall_two)
         per_map_single[count] = ms[1] / count
         rows.append(
             Row(
@@ -527,8 +536,10 @@ def recognition_rows(settings: Settings) -> list[Row]:
                 f"2 threads {ms[2]:.2f} ({ms[2] / count:.2f}/map)",
                 f"1 thread {ms[1]:.2f} ({ms[1] / count:.2f}/map)",
                 ratio_text(ms[1], ms[2], "speed-up"),
-                f"default AmclParams; median of {settings.recognition_updates} updates of "
-                "study.csv after the first; 1 thread per map "
+                f"default AmclParams; median over {settings.recognition_rounds} rounds of the "
+                f"median of {settings.recognition_updates} updates of study.csv after the "
+                f"first (2-thread rounds: {', '.join(f'{m:.2f}' for m in medians[2])} ms); "
+                "1 thread per map "
                 + ratio_text(per_map_single[count], per_map_single[1], "vs 1 map")
                 + f"; {cores}",
             )

@@ -310,9 +310,10 @@ def interrupt_requests():
     """A callable that tells whether Ctrl-C (SIGINT) was pressed since the block began.
 
     The handler still raises KeyboardInterrupt, to break a blocking read of a
-    stream, but also records the request, so a KeyboardInterrupt that C code
-    swallowed (it happens) still ends the run as interrupted. Outside the main
-    thread, where no handler can be installed, Python's default stays.
+    stream, but also records the request, so the run ends as interrupted even if
+    that exception is lost on its way up (a streaming test once saw a run end at
+    EOF instead). Outside the main thread, where no handler can be installed,
+    Python's default stays.
     """
     pressed = threading.Event()
     if threading.current_thread() is not threading.main_thread():

@@ -418,10 +418,10 @@ class MapFilter:
         def field_prob(a: int, b: int) -> None:
             # Beam skipping counts over the whole cloud, so this one is never split.
             sensor.likelihood_field_prob(
-                self.x,
-                self.y,
-                self.t,
-                b,
+                self.x[a:b],
+                self.y[a:b],
+                self.t[a:b],
+                b - a,
                 bx,
                 by,
                 self.score,
@@ -434,7 +434,7 @@ class MapFilter:
                 p.beam_skip_error_threshold,
                 self.scratch,
                 self.counts,
-                self.loglik,
+                self.loglik[a:b],
             )
 
         return field_prob, None

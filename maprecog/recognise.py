@@ -315,9 +315,9 @@ def recognise(
     ends the run with the results so far and a warning; Ctrl-C does the same.
     ``stop_requested`` is asked after every scan and at the end: a caller whose
     SIGINT handler records the request (the CLI's does) gets an interrupted result
-    even when the KeyboardInterrupt was lost, as it can be when it is raised
-    inside C code that clears errors.
+    even if the KeyboardInterrupt never reached this loop.
     """
+    requested = stop_requested or (lambda: False)
     recogniser = Recogniser(grids, params or RunParams(), keep_history)
     interrupted = False
     warnings = []
@@ -326,7 +326,7 @@ def recognise(
             record = recogniser.feed(scan)
             if record is not None and on_step is not None:
                 on_step(record)
-            if recogniser.finished or (stop_requested is not None and stop_requested()):
+            if recogniser.finished or requested():
                 break
     except TruncatedRowError as err:
         warnings.append(f"{err}; results are for the scans before it")
@@ -334,7 +334,7 @@ def recognise(
         interrupted = True
     finally:
         recogniser.close()
-    interrupted = interrupted or (stop_requested is not None and stop_requested())
+    interrupted = interrupted or requested()
     return recogniser.result(interrupted=interrupted, warnings=warnings + recogniser.observations())
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import json
 
 import pytest
@@ -16,7 +15,8 @@ from maprecog.io.registry import open_scans
 from maprecog.io.rosbag import write_rosbag
 from maprecog.recognise import recognise
 
-SCANS_FOR_BAGS = 200  # the intel rooms run decides well within these
+# A judged window of room t00: against the intel rooms it decides, after 13 updates at seed 4.
+BAG_WINDOW = ("intel", "rooms", "segments", "intel_t00", "1.csv")
 
 
 def _outcome(grids, scans):
@@ -53,7 +53,7 @@ def test_converted_log_gives_the_same_json_as_the_original(radish, tmp_path):
 )
 def test_bag_made_from_a_log_runs_like_the_log(radish, tmp_path, version, storage, odometry):
     grids = read_maps([radish / "intel" / "rooms" / "maps"])
-    scans = list(itertools.islice(read_csv_log(radish / "intel" / "log.csv"), SCANS_FOR_BAGS))
+    scans = list(read_csv_log(radish.joinpath(*BAG_WINDOW)))
     bag = tmp_path / ("intel.bag" if version == 1 else "intel")
     write_rosbag(bag, scans, version=version, storage=storage, odometry=odometry)
     from_bag = _outcome(grids, open_scans(bag))
@@ -63,7 +63,7 @@ def test_bag_made_from_a_log_runs_like_the_log(radish, tmp_path, version, storag
 
 
 def test_bag_and_csv_of_one_log_give_byte_identical_json(radish, tmp_path):
-    scans = list(itertools.islice(read_csv_log(radish / "intel" / "log.csv"), SCANS_FOR_BAGS))
+    scans = list(read_csv_log(radish.joinpath(*BAG_WINDOW)))
     csv = tmp_path / "intel.csv"
     write_csv_log(csv, scans)
     bag = tmp_path / "intel_bag"

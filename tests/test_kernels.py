@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from statistics import NormalDist
 
 import naive
 import numpy as np
@@ -252,6 +253,33 @@ def test_motion_in_chunks_draws_what_one_pass_draws(cuts, step, alphas, omni):
         local = rng.skipped(_state(seed), a * draws)
         sample(parts[0][a:b], parts[1][a:b], parts[2][a:b], b - a, old, new, *args, local)
     assert np.array_equal(parts, whole)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.one_of(
+        st.floats(1e-300, 1.0, exclude_max=True),
+        st.floats(1e-300, 1e-11),  # the far tail, past r = 5
+        st.floats(0.07, 0.93),  # the central rational function
+    )
+)
+def test_normal_quantile_matches_the_standard_library(p):
+    for level in (p, 1.0 - p) if p > 1e-16 else (p,):  # 1 - p is 1.0 below that
+        expected = NormalDist().inv_cdf(level)
+        assert rng.normal_quantile(level) == pytest.approx(expected, rel=1e-14, abs=1e-15)
+
+
+def test_gaussian_draws_are_normal_and_take_one_step_each():
+    state = _state(11)
+    draws = np.array([rng.gaussian(state, 2.0) for _ in range(50_000)])
+    assert state[0] == rng.skipped(_state(11), 50_000)[0]
+    assert np.mean(draws) == pytest.approx(0.0, abs=0.03)
+    assert np.std(draws) == pytest.approx(2.0, rel=0.015)
+    # Tail masses of N(0, 2^2) beyond 1.96 and 3.29 sd: 5 % and 0.1 % (binomial 4-5 sd).
+    assert np.mean(np.abs(draws) > 3.92) == pytest.approx(0.05, abs=0.005)
+    assert np.mean(np.abs(draws) > 6.58) == pytest.approx(0.001, abs=0.0007)
+    assert rng.gaussian(state, 0.0) == 0.0
+    assert state[0] == rng.skipped(_state(11), 50_000)[0]
 
 
 def test_motion_noise_has_nav2_standard_deviation():

@@ -65,7 +65,7 @@ def differential_draws(old, new, alpha1, alpha2, alpha3, alpha4):
     _, _, _, sd_rot1, sd_trans, sd_rot2 = _differential_noise(
         old, new, alpha1, alpha2, alpha3, alpha4
     )
-    return 2 * ((sd_rot1 > 0.0) + (sd_trans > 0.0) + (sd_rot2 > 0.0))
+    return (sd_rot1 > 0.0) + (sd_trans > 0.0) + (sd_rot2 > 0.0)
 
 
 @njit(cache=True, nogil=True)
@@ -104,7 +104,7 @@ def omnidirectional_draws(old, new, alpha1, alpha2, alpha3, alpha4, alpha5):
     _, _, _, sd_trans, sd_rot, sd_strafe = _omni_noise(
         old, new, alpha1, alpha2, alpha3, alpha4, alpha5
     )
-    return 2 * ((sd_trans > 0.0) + (sd_rot > 0.0) + (sd_strafe > 0.0))
+    return (sd_trans > 0.0) + (sd_rot > 0.0) + (sd_strafe > 0.0)
 
 
 @njit(cache=True, nogil=True)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from concurrent.futures import Executor
 from dataclasses import dataclass
 
@@ -175,6 +176,7 @@ class MapFilter:
         self.w_slow = 0.0
         self.w_fast = 0.0
         self.updates = 0
+        self.update_seconds = 0.0  # wall time of the last update, to balance maps over threads
         self.n = start
         resample.uniform_free_poses(
             self.free_cells, grid.width, res, start, self.x, self.y, self.t, self.state
@@ -241,6 +243,7 @@ class MapFilter:
         self, odom_old: np.ndarray | None, odom_new: np.ndarray, laser: LaserFrame
     ) -> FilterStep:
         """Motion (unless first), sensor, reweight, resample (per interval), statistics."""
+        started = time.perf_counter()
         p = self.params
         n = self.n
         move = None if odom_old is None else self._mover(odom_old, odom_new, n)
@@ -279,6 +282,7 @@ class MapFilter:
         cov = np.zeros((3, 3))
         cov[0, 0], cov[1, 1], cov[2, 2] = s[6], s[7], s[8]
         cov[0, 1] = cov[1, 0] = s[9]
+        self.update_seconds = time.perf_counter() - started
         return FilterStep(
             log_evidence=float(map_evidence),
             bins=int(s[13]),

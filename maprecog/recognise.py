@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import threading
 import zlib
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
@@ -119,7 +120,8 @@ class Recogniser:
         self.keep_history = keep_history
         self.scans = 0
         self.blind_updates = 0  # updates whose scan had no valid beam (all no-return)
-        self.pool = ThreadPoolExecutor(_thread_count(params.threads, len(grids)))
+        self.workers = _thread_count(params.threads, len(grids))
+        self.pool = ThreadPoolExecutor(self.workers)
         # A lone or dominant map (a campus among rooms) has its big loops split
         # over all cores, so they do not sit idle (see _share_cores).
         self.cores = _thread_count(params.threads, 1 << 30)
@@ -190,14 +192,48 @@ class Recogniser:
             self.blind_updates += 1
         old = self.last_odom
         self._share_cores()
-        # Biggest clouds first, so no thread is left with a long update at the end.
-        order = sorted(range(len(self.filters)), key=lambda i: -self.filters[i].n)
-        updated = self.pool.map(lambda i: self.filters[i].update(old, odom, laser), order)
-        done = dict(zip(order, updated, strict=True))
-        steps = [done[i] for i in range(len(self.filters))]
+        steps = self._update_filters(old, odom, laser)
         self.last_odom = odom
         self._last_steps = steps
         return self._record(steps, scan, index, blind=laser.valid_x.size == 0)
+
+    def _update_filters(
+        self, old: np.ndarray | None, odom: np.ndarray, laser: LaserFrame
+    ) -> list[FilterStep]:
+        """Update every filter, the calling thread and the pool's taking the next map in turn.
+
+        Maps go longest first by their last update's time (their particle count
+        before any), so no thread is left with a long update at the end. The
+        calling thread works too, and the threads take maps from one shared
+        list: one hand-off per update, not one per map (each costs 30-50 us).
+        """
+        filters = self.filters
+        order = sorted(
+            range(len(filters)), key=lambda i: (-filters[i].update_seconds, -filters[i].n)
+        )
+        steps: list[FilterStep | None] = [None] * len(filters)
+        queue = iter(order)
+        lock = threading.Lock()
+        abandoned = threading.Event()  # the calling thread failed (Ctrl-C): take no more maps
+
+        def work() -> None:
+            while not abandoned.is_set():
+                with lock:
+                    i = next(queue, None)
+                if i is None:
+                    return
+                steps[i] = filters[i].update(old, odom, laser)
+
+        helpers = [self.pool.submit(work) for _ in range(self.workers - 1)]
+        try:
+            work()
+        except BaseException:
+            abandoned.set()
+            raise
+        finally:
+            for helper in helpers:
+                helper.result()
+        return steps
 
     def _record(self, steps: list[FilterStep], scan: Scan, index: int, blind: bool) -> StepRecord:
         """Fold one update into the belief; a blind scan (no valid beam) leaves it as it is."""

@@ -38,6 +38,7 @@ from pathlib import Path
 import nav2
 import numpy as np
 from child import run_measured
+from numba import njit
 
 from maprecog.amcl import LaserFrame, MapFilter, model_range_limits
 from maprecog.config import AmclParams, BeliefParams, RunParams
@@ -73,8 +74,8 @@ class Settings:
     @classmethod
     def make(cls, quick: bool) -> Settings:
         if quick:
-            return cls(2, 8, (500, 2000, 5000, 20000), 50_000, 3, 5, 5, 1, 1)
-        return cls(5, 40, (500, 2000, 5000, 20000), 200_000, 15, 25, 20, 3, 3)
+            return cls(2, 8, (500, 2000, 5000, 20000), 50_000, 3, 5, 10, 1, 1)
+        return cls(5, 40, (500, 2000, 5000, 20000), 200_000, 15, 25, 46, 2, 3)
 
 
 @dataclass(frozen=True)
@@ -398,53 +399,60 @@ def kernel_rows(settings: Settings, building: Building) -> list[Row]:
     return rows
 
 
+def without_map_evidence(flt: MapFilter) -> MapFilter:
+    """``flt`` with its map evidence skipped, so that an update is what nav2's computes."""
+    flt._beam_evidence = lambda laser, n, filter_evidence: (filter_evidence, 0.0)
+    return flt
+
+
 def likelihood_field_update_row(settings: Settings, building: Building) -> Row:
     """Full likelihood-field update at 5,000 x 60 on 1 and 2 threads, and what it is made of.
 
     A maprecog update is AMCL's (motion, sensor, KLD resample, pose and covariance)
     plus the map evidence (256 particles scored with the beam model), which nav2
-    does not have; the evidence is timed on its own, with the same particles, so
-    the AMCL part can be read off too.
+    does not have. Twin filters with the evidence skipped time the AMCL part
+    directly, in the same scans, rather than by subtracting two noisy medians.
     """
     particles = 5000
     log(f"2: likelihood-field update, N = {particles}")
-    times: dict[str, list[float]] = {"1": [], "2": [], "evidence 1": [], "evidence 2": []}
+    labels = ("1", "2", "AMCL 1", "AMCL 2")
+    times: dict[str, list[float]] = {label: [] for label in labels}
     kernel = []
     with ThreadPoolExecutor(2) as pool:
-        filters = {
-            "1": make_filter(building, "likelihood_field", particles),
-            "2": make_filter(building, "likelihood_field", particles, chunks=(pool, 2)),
-        }
+        filters = {}
+        for label in labels:
+            chunks = (pool, 2) if label.endswith("2") else None
+            flt = make_filter(building, "likelihood_field", particles, chunks=chunks)
+            filters[label] = without_map_evidence(flt) if label.startswith("AMCL") else flt
         old = None
         for i, scan in enumerate(building.scans):
             odom = np.array(scan.odom, dtype=np.float64)
-            for label, flt in filters.items():
+            # The order rotates, so no filter always runs right after the same other one.
+            for k in range(len(labels)):
+                label = labels[(i + k) % len(labels)]
+                flt = filters[label]
                 frame = LaserFrame.build(scan.ranges, scan.geometry, flt.params)
                 start = time.perf_counter()
                 flt.update(old, odom, frame)
-                middle = time.perf_counter()
-                flt._beam_evidence(frame, flt.n, 0.0)
-                end = time.perf_counter()
+                took = time.perf_counter() - start
                 if i >= settings.warmup_scans:
-                    times[label].append(middle - start)
-                    times[f"evidence {label}"].append(end - middle)
-                if label == "1" and i >= settings.warmup_scans:
+                    times[label].append(took)
+                if label == "AMCL 1" and i >= settings.warmup_scans:
                     start = time.perf_counter()
                     flt._scorer(frame)[0](0, flt.n)
                     kernel.append(time.perf_counter() - start)
             old = odom
     ms = {label: median_ms(values) for label, values in times.items()}
-    amcl_1, amcl_2 = ms["1"] - ms["evidence 1"], ms["2"] - ms["evidence 2"]
     return Row(
         2,
         "likelihood-field update (ms)",
         f"N={particles:,}, {MAX_BEAMS} beams, {BUILDING} map",
-        f"2 threads {ms['2']:.2f} (AMCL part {amcl_2:.2f})",
-        f"1 thread {ms['1']:.2f} (AMCL part {amcl_1:.2f})",
+        f"2 threads {ms['2']:.2f} (AMCL part {ms['AMCL 2']:.2f})",
+        f"1 thread {ms['1']:.2f} (AMCL part {ms['AMCL 1']:.2f})",
         ratio_text(ms["1"], ms["2"], "speed-up"),
         f"{len(times['1'])} scans; AMCL part = motion, sensor, KLD resample, pose and "
-        f"covariance; the rest is the map evidence (256 beam-model draws: "
-        f"{ms['evidence 1']:.2f} / {ms['evidence 2']:.2f} ms); sensor kernel alone "
+        "covariance, timed on twin filters that skip the map evidence (256 beam-model "
+        "draws, which nav2 does not compute); sensor kernel alone "
         f"{median_ms(kernel):.2f} ms on 1 thread",
     )
 
@@ -504,76 +512,126 @@ def resample_rows(settings: Settings, building: Building) -> list[Row]:
 # --- 4: recognition step -----------------------------------------------------------------------
 
 
+@njit(nogil=True, cache=True)
+def busy_loop(steps: int) -> float:
+    """Arithmetic on registers only: no memory traffic, no shared state between copies."""
+    x = 1.0
+    for i in range(steps):
+        x = x * 1.0000001 + 1e-9 * (i & 7)
+    return x
+
+
+def ceiling_row(pool: ThreadPoolExecutor, samples: int = 15, steps: int = 20_000_000) -> Row:
+    """Two copies of :func:`busy_loop` on 2 threads against one after the other.
+
+    The most any 2-thread code can gain on this host: 2.0 on two free cores,
+    less while the host gives its two virtual CPUs less than two cores.
+    """
+    busy_loop(1000)  # compile
+    ones, twos = [], []
+    for _ in range(samples):
+        start = time.perf_counter()
+        busy_loop(steps)
+        ones.append(2.0 * (time.perf_counter() - start))
+        start = time.perf_counter()
+        for future in [pool.submit(busy_loop, steps) for _ in range(2)]:
+            future.result()
+        twos.append(time.perf_counter() - start)
+    ratios = sorted(one / two for one, two in zip(ones, twos, strict=True))
+    return Row(
+        4,
+        "host ceiling: 2 copies of a compute-only loop (ms)",
+        f"{steps:,} steps each",
+        f"2 threads {median_ms(twos):.1f}",
+        f"1 thread {median_ms(ones):.1f}",
+        ratio_text(median_ms(ones), median_ms(twos), "speed-up"),
+        f"{samples} samples; their speed-ups ranged {ratios[0]:.2f}-{ratios[-1]:.2f}x: "
+        "the host does not always give the two virtual CPUs two cores",
+    )
+
+
 def recognition_rows(settings: Settings) -> list[Row]:
     """One Recogniser update of M candidate maps (bundled maps, renamed copies), 1 vs 2 threads."""
     bundled = read_maps([REPO / "maps"])
     scans = list(read_csv_log(REPO / "scans" / "study.csv"))
-    rows = []
-    per_map_single = {}
-    step_ms(bundled[:1], scans, 1, 3)
+    paired_steps(bundled[:1], scans, 1)
+    with ThreadPoolExecutor(2) as pool:
+        rows = [ceiling_row(pool)]
+    one_map_ms = None
     for count in (1, 2, 4, 8, 16, 32):
         log(f"4: recognition step, {count} maps")
         picks = [bundled[i % len(bundled)] for i in range(count)]
         grids = [dataclasses.replace(g, name=f"{g.name}-{i}") for i, g in enumerate(picks)]
-        # Rounds alternate which side goes first; a busy spell of this shared machine
-        # then spoils one round's figure, not the median over the rounds.
-        medians: dict[int, list[float]] = {1: [], 2: []}
-        cpu_two = wall_two = 0.0
-        for r in range(settings.recognition_rounds):
-            for threads in (1, 2) if r % 2 == 0 else (2, 1):
-                median, cpu, wall = step_ms(grids, scans, threads, settings.recognition_updates)
-                medians[threads].append(median)
-                if threads == 2:
-                    cpu_two, wall_two = cpu_two + cpu, wall_two + wall
-        ms = {threads: statistics.median(values) for threads, values in medians.items()}
-        cores = cores_text(cpu_two, wall_two)
-        per_map_single[count] = ms[1] / count
+        times: dict[int, list[float]] = {1: [], 2: []}
+        cpu_two = 0.0
+        for _ in range(settings.recognition_rounds):
+            one, two, cpu = paired_steps(grids, scans, settings.recognition_updates)
+            times[1] += one
+            times[2] += two
+            cpu_two += cpu
+        ms = {threads: median_ms(values) for threads, values in times.items()}
+        per_map = ms[1] / count
+        one_map_ms = one_map_ms or per_map
         rows.append(
             Row(
                 4,
                 "recognition step, all maps (ms/update)",
                 f"{count} map{'s' if count > 1 else ''}",
                 f"2 threads {ms[2]:.2f} ({ms[2] / count:.2f}/map)",
-                f"1 thread {ms[1]:.2f} ({ms[1] / count:.2f}/map)",
+                f"1 thread {per_map * count:.2f} ({per_map:.2f}/map)",
                 ratio_text(ms[1], ms[2], "speed-up"),
-                f"default AmclParams; median over {settings.recognition_rounds} rounds of the "
-                f"median of {settings.recognition_updates} updates of study.csv after the "
-                f"first (2-thread rounds: {', '.join(f'{m:.2f}' for m in medians[2])} ms); "
+                f"default AmclParams; medians of {len(times[1])} updates of study.csv, "
+                f"{settings.recognition_rounds} runs, each update done on both sides in turn; "
                 "1 thread per map "
-                + ratio_text(per_map_single[count], per_map_single[1], "vs 1 map")
-                + f"; {cores}",
+                + ratio_text(per_map, one_map_ms, "vs 1 map")
+                + f"; {cores_text(cpu_two, sum(times[2]))}",
             )
         )
     return rows
 
 
-def step_ms(
-    grids: list[OccupancyGrid], scans: list[Scan], threads: int, updates: int
-) -> tuple[float, float, float]:
-    """Median ms of the feed() calls that updated, skipping the first (it builds the filters).
+def paired_steps(
+    grids: list[OccupancyGrid], scans: list[Scan], updates: int
+) -> tuple[list[float], list[float], float]:
+    """Seconds of each update of ``grids`` on 1 thread and on 2, taken in turn.
 
-    Also returns the process CPU time and the wall time of those calls (cores used).
+    Two recognisers take the same scans, so they update together. Each update
+    is timed on both sides within milliseconds, and the side that goes first
+    alternates: the host's slow spells, which last a fraction of a second,
+    then hit both sides alike. The first update (it builds the filters) is not
+    timed. Also returns the process CPU time of the timed 2-thread updates.
     """
-    recogniser = Recogniser(grids, RunParams(threads=threads, belief=BeliefParams(stop=False)))
-    times, cpu_total = [], 0.0
+    sides = {
+        threads: Recogniser(grids, RunParams(threads=threads, belief=BeliefParams(stop=False)))
+        for threads in (1, 2)
+    }
+    times: dict[int, list[float]] = {1: [], 2: []}
+    cpu_two = 0.0
     try:
         seen = 0
         for scan in scans:
-            cpu = time.process_time()
-            start = time.perf_counter()
-            record = recogniser.feed(scan)
-            took = time.perf_counter() - start
+            order = (1, 2) if seen % 2 == 0 else (2, 1)
+            took, cpu = {}, 0.0
+            for threads in order:
+                cpu_start = time.process_time()
+                start = time.perf_counter()
+                record = sides[threads].feed(scan)
+                took[threads] = time.perf_counter() - start
+                if threads == 2:
+                    cpu = time.process_time() - cpu_start
             if record is None:
                 continue
             seen += 1
             if seen > 1:
-                times.append(took)
-                cpu_total += time.process_time() - cpu
-            if len(times) >= updates:
+                times[1].append(took[1])
+                times[2].append(took[2])
+                cpu_two += cpu
+            if len(times[1]) >= updates:
                 break
     finally:
-        recogniser.close()
-    return median_ms(times), cpu_total, sum(times)
+        for recogniser in sides.values():
+            recogniser.close()
+    return times[1], times[2], cpu_two
 
 
 # --- 5: whole process --------------------------------------------------------------------------

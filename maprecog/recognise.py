@@ -2,8 +2,8 @@
 
 The driver gates updates on odometry (nav2's rule: |dx|, |dy| in the odometry
 frame > update_min_d, or |dyaw| > update_min_a, plus the first scan), advances
-every map's filter on a thread pool (the kernels release the GIL), and feeds
-the clouds to the belief until one map passes the threshold.
+every map's filter on the calling thread and a thread pool (the kernels release
+the GIL), and feeds the clouds to the belief until one map passes the threshold.
 """
 
 from __future__ import annotations
@@ -120,6 +120,8 @@ class Recogniser:
         self.keep_history = keep_history
         self.scans = 0
         self.blind_updates = 0  # updates whose scan had no valid beam (all no-return)
+        # Threads that update maps, the calling one included (the pool's last
+        # thread only helps build the filters at the first scan).
         self.workers = _thread_count(params.threads, len(grids))
         self.pool = ThreadPoolExecutor(self.workers)
         # A lone or dominant map (a campus among rooms) has its big loops split

@@ -207,7 +207,7 @@ class Recogniser:
         Maps go longest first by their last update's time (their particle count
         before any), so no thread is left with a long update at the end. The
         calling thread works too, and the threads take maps from one shared
-        list: one hand-off per update, not one per map (each costs 30-50 us).
+        list: one hand-off per update, not one per map (each cost 30-55 us here).
         """
         filters = self.filters
         order = sorted(

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +15,7 @@ from maprecog.belief import MapBelief, covariance_norm, invalid_fraction, log_li
 from maprecog.config import AmclParams, BeliefParams, RunParams
 from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans
-from maprecog.recognise import recognise
+from maprecog.recognise import Recogniser, recognise
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -103,6 +105,35 @@ def test_robot_that_never_moves_gets_one_update_and_no_decision():
     result = recognise(grids, [first] * 30, RunParams(amcl=AmclParams()))
     assert result.updates == 1
     assert not result.decided and result.steps is None
+
+
+def test_an_interrupt_on_the_calling_thread_stops_the_helpers_taking_more_maps():
+    grids = read_maps([REPO / "maps"])
+    scans = iter(open_scans(REPO / "scans" / "study.csv"))
+    recogniser = Recogniser(grids, RunParams(threads=2))
+    try:
+        recogniser.feed(next(scans))
+        updated = []
+
+        def slow_or_interrupted(flt):
+            def update(*args):
+                if threading.current_thread() is threading.main_thread():
+                    raise KeyboardInterrupt
+                time.sleep(0.05)
+                updated.append(flt)
+
+            return update
+
+        for flt in recogniser.filters:
+            flt.update = slow_or_interrupted(flt)
+        with pytest.raises(KeyboardInterrupt):
+            while recogniser.feed(next(scans)) is None:
+                pass
+        # The helper finishes the map it holds (two at most, if it took one before the
+        # calling thread took its own), and takes no other of the five maps left.
+        assert len(updated) <= 2
+    finally:
+        recogniser.close()
 
 
 def test_particle_budget_keeps_the_density_on_rooms_and_grows_sublinearly_beyond():

@@ -27,7 +27,7 @@ _EMPTY = -1
 _HASH = np.uint64(0x9E3779B97F4A7C15)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def bin_key(x, y, yaw):
     """int64 key of the AMCL histogram bin holding pose (x, y, yaw in [-pi, pi))."""
     bx = int(math.floor(x / BIN_XY)) + _OFFSET
@@ -36,18 +36,18 @@ def bin_key(x, y, yaw):
     return (bx << 26) | (by << 6) | bt
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def unpack_key(key):
     return (key >> 26), (key >> 6) & ((1 << 20) - 1), key & 63
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def table_shift(size):
     """Hash shift for a table of ``size`` (a power of two) slots."""
     return np.uint64(64 - int(math.log2(size)))
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def table_slot(keys, key, shift):
     """Slot of ``key`` in the open-addressing table ``keys`` (its own, or the empty one)."""
     mask = keys.shape[0] - 1
@@ -72,7 +72,7 @@ def kld_limit(k, pf_err, z, min_n, max_n):
     return min(max(n, min_n), max_n)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _bit_reverse(k, bits):
     r = 0
     for _ in range(bits):

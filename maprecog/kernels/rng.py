@@ -85,7 +85,7 @@ _FAR_DEN = (
 )  # fmt: skip
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _rational(num, den, r):
     """num(r) / den(r), both polynomials of degree 7 evaluated by Horner's rule."""
     top = num[7]
@@ -96,7 +96,7 @@ def _rational(num, den, r):
     return top / bottom
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def normal_quantile(p):
     """Standard normal quantile of p in (0, 1) (AS 241, about 1e-16 relative error)."""
     q = p - 0.5

@@ -161,7 +161,7 @@ def likelihood_field_prob(
         out[j] = total
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _march_step(block, ox, oy, dx, dy, t, max_cells, w, h):
     """One step of a ray at distance ``t``: (new t, still going)."""
     x = ox + t * dx

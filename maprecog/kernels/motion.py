@@ -15,14 +15,14 @@ from numba import njit
 from maprecog.kernels.rng import gaussian
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def angle_diff(a, b):
     """Signed smallest difference a - b, in [-pi, pi]."""
     d = math.atan2(math.sin(a - b), math.cos(a - b))
     return d
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def wrap_angle(a):
     """``a`` moved into [-pi, pi] by whole turns, with compares instead of atan2(sin, cos).
 
@@ -40,7 +40,7 @@ def wrap_angle(a):
     return a
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _differential_noise(old, new, alpha1, alpha2, alpha3, alpha4):
     """(rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2) of the odometry change old -> new."""
     dx = new[0] - old[0]
@@ -84,7 +84,7 @@ def sample_differential(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4,
         pt[j] = wrap_angle(heading + rot2_hat)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _omni_noise(old, new, alpha1, alpha2, alpha3, alpha4, alpha5):
     """(trans, rot, bearing, sd_trans, sd_rot, sd_strafe) of the odometry change old -> new."""
     dx = new[0] - old[0]

@@ -22,7 +22,7 @@ _S11 = np.uint64(11)
 _INV_2_53 = 1.0 / 9007199254740992.0
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def next_u64(state):
     """Advance ``state[0]`` and return the next 64 random bits."""
     z = state[0] + _GOLDEN
@@ -45,7 +45,7 @@ def skipped(state, draws):
     return out
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def uniform(state):
     """Uniform double in [0, 1)."""
     return float(next_u64(state) >> _S11) * _INV_2_53
@@ -110,7 +110,7 @@ def normal_quantile(p):
     return -x if q < 0.0 else x
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def gaussian(state, sigma):
     """Normal draw with standard deviation ``sigma``, by inverting the CDF at one uniform.
 

@@ -8,7 +8,8 @@ carry over between machines where the absolute times do not. Sections:
 2. the likelihood-field sensor kernel alone (ns per particle-beam), 1 vs 2 threads,
    and the full likelihood-field update
 3. resampling + KLD on a spread and on a converged cloud
-4. one recognition step against the number of candidate maps, 1 vs 2 threads
+4. one recognition step against the number of candidate maps, 1 vs 2 threads, after
+   the host's own 2-thread ceiling (two copies of an arithmetic-only loop)
 5. ``maprecog run`` as a process: cold vs warm numba cache, peak memory vs map size
 
     python benchmarks/bench.py [--quick] [--only 1,3]
@@ -68,7 +69,7 @@ class Settings:
     kernel_repeats: int
     resample_repeats: int
     recognition_updates: int
-    recognition_rounds: int
+    recognition_runs: int
     process_repeats: int
 
     @classmethod
@@ -564,7 +565,7 @@ def recognition_rows(settings: Settings) -> list[Row]:
         grids = [dataclasses.replace(g, name=f"{g.name}-{i}") for i, g in enumerate(picks)]
         times: dict[int, list[float]] = {1: [], 2: []}
         cpu_two = 0.0
-        for _ in range(settings.recognition_rounds):
+        for _ in range(settings.recognition_runs):
             one, two, cpu = paired_steps(grids, scans, settings.recognition_updates)
             times[1] += one
             times[2] += two
@@ -581,7 +582,7 @@ def recognition_rows(settings: Settings) -> list[Row]:
                 f"1 thread {per_map * count:.2f} ({per_map:.2f}/map)",
                 ratio_text(ms[1], ms[2], "speed-up"),
                 f"default AmclParams; medians of {len(times[1])} updates of study.csv, "
-                f"{settings.recognition_rounds} runs, each update done on both sides in turn; "
+                f"{settings.recognition_runs} runs, each update done on both sides in turn; "
                 "1 thread per map "
                 + ratio_text(per_map, one_map_ms, "vs 1 map")
                 + f"; {cores_text(cpu_two, sum(times[2]))}",

@@ -159,6 +159,9 @@ class MapFilter:
         # at most ``cap``; the buffers of that cloud are then given back.
         self.x, self.y, self.t = (np.empty(start) for _ in range(3))
         self._nx, self._ny, self._nt = (np.empty(cap) for _ in range(3))
+        # cos and sin of each yaw: written by the sensor step, carried by resampling.
+        self.c, self.s = np.empty(start), np.empty(start)
+        self._nc, self._ns = np.empty(cap), np.empty(cap)
         self.w = np.empty(start)
         self.loglik = np.empty(start)
         self.steer = np.empty(start)
@@ -256,6 +259,8 @@ class MapFilter:
             # One hand-off per chunk for both steps: waking a thread costs ~90 us here.
             step = score if move is None else (lambda a, b: (move(a, b), score(a, b)))
             self._in_chunks(n, step, min_chunk)
+        if p.laser_model_type == "beam":
+            stats.headings(self.t, n, self.c, self.s)
         filter_evidence = sensor.reweight(self.w, self.loglik, n)
         map_evidence, fit = self._beam_evidence(laser, n, filter_evidence)
         random_prob = self._recovery_probability(filter_evidence)
@@ -267,6 +272,8 @@ class MapFilter:
             self.x,
             self.y,
             self.t,
+            self.c,
+            self.s,
             self.w,
             n,
             self.keys,
@@ -415,6 +422,8 @@ class MapFilter:
                     self.off_map_log_score,
                     self.loglik[a:b],
                     self.steer[a:b],
+                    self.c[a:b],
+                    self.s[a:b],
                 )
 
             return field, MIN_CHUNK
@@ -439,6 +448,8 @@ class MapFilter:
                 self.scratch,
                 self.counts,
                 self.loglik[a:b],
+                self.c[a:b],
+                self.s[a:b],
             )
 
         return field_prob, None
@@ -486,11 +497,15 @@ class MapFilter:
             self.x,
             self.y,
             self.t,
+            self.c,
+            self.s,
             self.w,
             self.n,
             self._nx,
             self._ny,
             self._nt,
+            self._nc,
+            self._ns,
             self.positions,
             self.keys,
             p.min_particles,
@@ -506,9 +521,11 @@ class MapFilter:
         self.x, self._nx = self._nx, self.x
         self.y, self._ny = self._ny, self.y
         self.t, self._nt = self._nt, self.t
+        self.c, self._nc = self._nc, self.c
+        self.s, self._ns = self._ns, self.s
         if self._nx.size > self.capacity:
             cap = self.capacity
-            self._nx, self._ny, self._nt = (np.empty(cap) for _ in range(3))
+            self._nx, self._ny, self._nt, self._nc, self._ns = (np.empty(cap) for _ in range(5))
             self.w, self.loglik, self.steer, self.proposal = (np.empty(cap) for _ in range(4))
         self.n = int(count)
         self.w[:count] = 1.0 / count

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from maprecog.kernels import rng
+
 
 def distance_field(targets: np.ndarray, resolution: float, max_dist: float) -> np.ndarray:
     """Brute force: distance from every cell centre to every target cell centre."""
@@ -56,3 +58,11 @@ def kld_bound(k: int, pf_err: float, z: float) -> float:
     """Fox (2003): the Wilson-Hilferty approximation of the chi-square quantile."""
     b = 2.0 / (9.0 * (k - 1))
     return (k - 1) / (2.0 * pf_err) * (1.0 - b + np.sqrt(b) * z) ** 3
+
+
+def gaussian(state: np.ndarray, sigma: float) -> float:
+    """One normal draw as a scalar loop takes it: the CDF inverted at the next uniform."""
+    if sigma <= 0.0:
+        return 0.0
+    p = (float(int(rng.next_u64(state)) >> 11) + 0.5) / 2.0**53
+    return sigma * rng.normal_quantile(p)

@@ -51,9 +51,12 @@ def test_steered_likelihood_field_gives_both_terms_in_one_pass():
     px, py = rng.uniform(-0.2, 2.2, n), rng.uniform(-0.2, 1.7, n)
     pt = rng.uniform(-np.pi, np.pi, n)
     bx, by = rng.uniform(-1, 1, 25) / 0.05, rng.uniform(-1, 1, 25) / 0.05
-    out, steer = np.empty(n), np.empty(n)
+    out, steer, pc, ps = (np.empty(n) for _ in range(4))
     tables = np.ascontiguousarray(np.stack((cube, logs), -1))
-    sensor.likelihood_field_steered(px, py, pt, n, bx, by, tables, 20.0, 1e-3, -7.0, out, steer)
+    sensor.likelihood_field_steered(
+        px, py, pt, n, bx, by, tables, 20.0, 1e-3, -7.0, out, steer, pc, ps
+    )
+    assert pc.tolist() == np.cos(pt).tolist() and ps.tolist() == np.sin(pt).tolist()
     want_out = naive.likelihood_field(px, py, pt, bx * 0.05, by * 0.05, cube, 0.05, 1e-3)
     want_steer = naive.field_log_sum(px, py, pt, bx * 0.05, by * 0.05, logs, 0.05, -7.0)
     np.testing.assert_allclose(out, want_out, rtol=1e-5)
@@ -150,10 +153,12 @@ def test_kld_bound_matches_fox_formula_and_clamps():
     assert resample.kld_limit(10**6, 0.05, 2.326, 500, 5000) == 5000
 
 
-def _resample(w, min_n, max_n, seed=1):
+def _resample(w, min_n, max_n, seed=1, random_prob=0.0, headings=None):
+    """Indices of the drawn particles (x is the index); ``headings`` gets (t, cos, sin)."""
     n = w.size
-    px, py, pt = np.arange(n, dtype=float), np.zeros(n), np.zeros(n)
-    ox, oy, ot = np.empty(max_n), np.empty(max_n), np.empty(max_n)
+    px, py = np.arange(n, dtype=float), np.zeros(n)
+    pt = np.random.default_rng(seed).uniform(-np.pi, np.pi, n)
+    ox, oy, ot, oc, os_ = (np.empty(max_n) for _ in range(5))
     positions = np.empty(1 << math.ceil(math.log2(max(max_n, 2))), dtype=np.int64)
     keys = np.empty(1 << math.ceil(math.log2(2 * max_n + 1)), dtype=np.int64)
     free = np.arange(4, dtype=np.int64)
@@ -161,24 +166,37 @@ def _resample(w, min_n, max_n, seed=1):
         px,
         py,
         pt,
+        np.cos(pt),
+        np.sin(pt),
         w,
         n,
         ox,
         oy,
         ot,
+        oc,
+        os_,
         positions,
         keys,
         min_n,
         max_n,
         0.05,
         2.326,
-        0.0,
+        random_prob,
         free,
         2,
         0.05,
         _state(seed),
     )
+    if headings is not None:
+        headings.extend((ot[:count], oc[:count], os_[:count]))
     return ox[:count].astype(int)
+
+
+def test_resampling_carries_each_particles_cos_and_sin_of_yaw():
+    headings = []
+    _resample(np.ones(300), 200, 200, seed=4, random_prob=0.5, headings=headings)
+    yaw, cos, sin = headings
+    assert cos.tolist() == np.cos(yaw).tolist() and sin.tolist() == np.sin(yaw).tolist()
 
 
 @settings(max_examples=50, deadline=None)
@@ -192,6 +210,15 @@ def test_systematic_resampling_is_low_variance(w, seed):
     counts = np.bincount(drawn, minlength=w.size)
     expected = n_out * w / w.sum()
     assert np.all(np.abs(counts - expected) < 1.0 + 1e-9)  # each count within one of n*w
+
+
+def test_bit_reversed_counter_steps_through_the_van_der_corput_order():
+    for bits in range(0, 11):
+        r = 0
+        for k in range(1, 2**bits + 1):
+            r = resample.next_bit_reversed(r, bits)
+            want = int(format(k % 2**bits, f"0{bits}b")[::-1], 2) if bits else 0
+            assert r == want
 
 
 def test_kld_stops_early_on_a_concentrated_cloud():
@@ -269,17 +296,58 @@ def test_normal_quantile_matches_the_standard_library(p):
         assert rng.normal_quantile(level) == pytest.approx(expected, rel=1e-14, abs=1e-15)
 
 
-def test_gaussian_draws_are_normal_and_take_one_step_each():
+def test_normal_draws_are_normal_and_take_one_step_each():
     state = _state(11)
-    draws = np.array([rng.gaussian(state, 2.0) for _ in range(50_000)])
+    draws = np.empty(50_000)
+    rng.standard_normals(state, 50_000, np.empty(50_000), draws)
     assert state[0] == rng.skipped(_state(11), 50_000)[0]
-    assert np.mean(draws) == pytest.approx(0.0, abs=0.03)
-    assert np.std(draws) == pytest.approx(2.0, rel=0.015)
-    # Tail masses of N(0, 2^2) beyond 1.96 and 3.29 sd: 5 % and 0.1 % (binomial 4-5 sd).
-    assert np.mean(np.abs(draws) > 3.92) == pytest.approx(0.05, abs=0.005)
-    assert np.mean(np.abs(draws) > 6.58) == pytest.approx(0.001, abs=0.0007)
-    assert rng.gaussian(state, 0.0) == 0.0
-    assert state[0] == rng.skipped(_state(11), 50_000)[0]
+    assert np.mean(draws) == pytest.approx(0.0, abs=0.015)
+    assert np.std(draws) == pytest.approx(1.0, rel=0.015)
+    # Tail masses of N(0, 1) beyond 1.96 and 3.29: 5 % and 0.1 % (binomial 4-5 sd).
+    assert np.mean(np.abs(draws) > 1.96) == pytest.approx(0.05, abs=0.005)
+    assert np.mean(np.abs(draws) > 3.29) == pytest.approx(0.001, abs=0.0007)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**64 - 1), st.integers(0, 700))
+def test_batched_normals_are_the_scalar_draws_bit_for_bit(seed, count):
+    """The vectorised draws are the numbers a scalar loop of CDF inversions draws."""
+    scalar_state, batch_state = _state(0), _state(0)
+    scalar_state[0] = batch_state[0] = np.uint64(seed)
+    want = [naive.gaussian(scalar_state, 1.0) for _ in range(count)]
+    got = np.full(count + 1, np.nan)
+    rng.standard_normals(batch_state, count, np.empty(count), got)
+    assert got[:count].tolist() == want  # exact, tail draws included
+    assert np.isnan(got[count])
+    assert batch_state[0] == scalar_state[0]
+
+
+@settings(max_examples=20, deadline=None)
+@given(
+    st.tuples(*[st.floats(-0.4, 0.4)] * 3),
+    st.sampled_from([(0.2, 0.1, 0.3, 0.05), (0.0, 0.0, 0.04, 0.0), (0.1, 0.0, 0.0, 0.0)]),
+)
+def test_differential_motion_draws_in_the_order_of_nav2s_loop(step, alphas):
+    """Per particle: rot1, trans, rot2 noise in turn (a zero sd takes no draw), as nav2 samples."""
+    n = 600  # more than one noise block
+    rs = np.random.default_rng(1)
+    start = rs.uniform(-2, 2, (3, n))
+    old, new = np.array([0.3, -0.2, 0.4]), np.array([0.3, -0.2, 0.4]) + np.array(step)
+    got = start.copy()
+    motion.sample_differential(got[0], got[1], got[2], n, old, new, *alphas, _state(9))
+    rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2 = motion._differential_noise(old, new, *alphas)
+    state = _state(9)
+    for j in range(n):
+        rot1_hat = motion.wrap_angle(rot1 - naive.gaussian(state, sd_rot1))
+        trans_hat = trans - naive.gaussian(state, sd_trans)
+        rot2_hat = motion.wrap_angle(rot2 - naive.gaussian(state, sd_rot2))
+        heading = start[2, j] + rot1_hat
+        want = (
+            start[0, j] + trans_hat * math.cos(heading),
+            start[1, j] + trans_hat * math.sin(heading),
+            motion.wrap_angle(heading + rot2_hat),
+        )
+        assert tuple(got[:, j]) == want
 
 
 def test_motion_noise_has_nav2_standard_deviation():
@@ -306,6 +374,8 @@ def test_cloud_stats_match_reference_and_pick_heaviest_cluster():
         xy[:, 0].copy(),
         xy[:, 1].copy(),
         pt,
+        np.cos(pt),
+        np.sin(pt),
         w,
         400,
         np.empty(table, np.int64),

@@ -166,6 +166,29 @@ def test_global_start_is_dense_and_is_cut_to_the_budget_at_the_first_update():
     assert flt.x.size == flt.w.size == flt.capacity  # the dense buffers were given back
 
 
+@pytest.mark.parametrize("model", ["likelihood_field", "likelihood_field_prob", "beam"])
+def test_headings_carried_through_an_update_are_those_of_the_cloud(model):
+    """Pose statistics read cos/sin of yaw that the sensor step wrote and resampling moved."""
+    params = AmclParams(
+        laser_model_type=model,
+        initial_particles_per_m2=0.0,
+        recovery_alpha_slow=0.001,
+        recovery_alpha_fast=0.1,
+    )
+    grid = read_maps([REPO / "maps" / "study.yaml"])[0]
+    scans = list(open_scans(REPO / "scans" / "study.csv"))[:12]
+    _, range_max = model_range_limits(params, scans[0].geometry)
+    flt = MapFilter(grid, params, range_max, seed=3)
+    old = None
+    for scan in scans:
+        odom = np.array(scan.odom)
+        flt.update(old, odom, LaserFrame.build(scan.ranges, scan.geometry, params))
+        old = odom
+        n = flt.n
+        assert flt.c[:n].tolist() == np.cos(flt.t[:n]).tolist()
+        assert flt.s[:n].tolist() == np.sin(flt.t[:n]).tolist()
+
+
 def test_map_evidence_of_a_global_start_matches_the_exact_cloud_average():
     # The estimate scores 256 draws; the exact value scores every particle of the cloud.
     params = AmclParams(initial_particles_per_m2=0.0)

@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
-from maprecog.kernels.rng import gaussian
+from maprecog.kernels.rng import standard_normals
+
+# Particles whose noise is drawn in one vectorised batch (rng.standard_normals).
+NOISE_BLOCK = 256
 
 
 @njit(cache=True, nogil=True)
@@ -38,6 +42,14 @@ def wrap_angle(a):
     while a < -math.pi:
         a += 2.0 * math.pi
     return a
+
+
+@njit(cache=True, nogil=True)
+def _take(sd, noise, k):
+    """(sd * noise[k], k + 1), or (0, k) when ``sd`` is 0: a zero sd takes no draw."""
+    if sd > 0.0:
+        return sd * noise[k], k + 1
+    return 0.0, k
 
 
 @njit(cache=True, nogil=True)
@@ -74,14 +86,24 @@ def sample_differential(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4,
     rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2 = _differential_noise(
         old, new, alpha1, alpha2, alpha3, alpha4
     )
-    for j in range(n):
-        rot1_hat = wrap_angle(rot1 - gaussian(state, sd_rot1))
-        trans_hat = trans - gaussian(state, sd_trans)
-        rot2_hat = wrap_angle(rot2 - gaussian(state, sd_rot2))
-        heading = pt[j] + rot1_hat
-        px[j] += trans_hat * math.cos(heading)
-        py[j] += trans_hat * math.sin(heading)
-        pt[j] = wrap_angle(heading + rot2_hat)
+    per = (sd_rot1 > 0.0) + (sd_trans > 0.0) + (sd_rot2 > 0.0)
+    uniforms = np.empty(3 * NOISE_BLOCK)
+    noise = np.empty(3 * NOISE_BLOCK)
+    for first in range(0, n, NOISE_BLOCK):
+        last = min(first + NOISE_BLOCK, n)
+        standard_normals(state, (last - first) * per, uniforms, noise)
+        k = 0
+        for j in range(first, last):
+            e_rot1, k = _take(sd_rot1, noise, k)
+            e_trans, k = _take(sd_trans, noise, k)
+            e_rot2, k = _take(sd_rot2, noise, k)
+            rot1_hat = wrap_angle(rot1 - e_rot1)
+            trans_hat = trans - e_trans
+            rot2_hat = wrap_angle(rot2 - e_rot2)
+            heading = pt[j] + rot1_hat
+            px[j] += trans_hat * math.cos(heading)
+            py[j] += trans_hat * math.sin(heading)
+            pt[j] = wrap_angle(heading + rot2_hat)
 
 
 @njit(cache=True, nogil=True)
@@ -113,13 +135,22 @@ def sample_omnidirectional(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alph
     trans, rot, bearing, sd_trans, sd_rot, sd_strafe = _omni_noise(
         old, new, alpha1, alpha2, alpha3, alpha4, alpha5
     )
-    for j in range(n):
-        heading = bearing + pt[j]
-        c = math.cos(heading)
-        s = math.sin(heading)
-        trans_hat = trans + gaussian(state, sd_trans)
-        rot_hat = rot + gaussian(state, sd_rot)
-        strafe_hat = gaussian(state, sd_strafe)
-        px[j] += trans_hat * c + strafe_hat * s
-        py[j] += trans_hat * s - strafe_hat * c
-        pt[j] = wrap_angle(pt[j] + rot_hat)
+    per = (sd_trans > 0.0) + (sd_rot > 0.0) + (sd_strafe > 0.0)
+    uniforms = np.empty(3 * NOISE_BLOCK)
+    noise = np.empty(3 * NOISE_BLOCK)
+    for first in range(0, n, NOISE_BLOCK):
+        last = min(first + NOISE_BLOCK, n)
+        standard_normals(state, (last - first) * per, uniforms, noise)
+        k = 0
+        for j in range(first, last):
+            heading = bearing + pt[j]
+            c = math.cos(heading)
+            s = math.sin(heading)
+            e_trans, k = _take(sd_trans, noise, k)
+            e_rot, k = _take(sd_rot, noise, k)
+            strafe_hat, k = _take(sd_strafe, noise, k)
+            trans_hat = trans + e_trans
+            rot_hat = rot + e_rot
+            px[j] += trans_hat * c + strafe_hat * s
+            py[j] += trans_hat * s - strafe_hat * c
+            pt[j] = wrap_angle(pt[j] + rot_hat)

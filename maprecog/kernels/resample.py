@@ -27,7 +27,7 @@ _EMPTY = -1
 _HASH = np.uint64(0x9E3779B97F4A7C15)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def bin_key(x, y, yaw):
     """int64 key of the AMCL histogram bin holding pose (x, y, yaw in [-pi, pi))."""
     bx = int(math.floor(x / BIN_XY)) + _OFFSET
@@ -73,24 +73,35 @@ def kld_limit(k, pf_err, z, min_n, max_n):
 
 
 @njit(cache=True, nogil=True)
-def _bit_reverse(k, bits):
-    r = 0
-    for _ in range(bits):
-        r = (r << 1) | (k & 1)
-        k >>= 1
-    return r
+def next_bit_reversed(r, bits):
+    """k + 1 with its low ``bits`` bits reversed, from r = k reversed: a carry from the top bit.
+
+    Two steps on average, where reversing each count afresh takes ``bits``.
+    The count wraps to 0 after 2^bits - 1.
+    """
+    if bits == 0:
+        return 0
+    top = 1 << (bits - 1)
+    while r & top:
+        r ^= top
+        top >>= 1
+    return r | top
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def kld_resample(
     px,
     py,
     pt,
+    pc,
+    ps,
     w,
     n,
     out_x,
     out_y,
     out_t,
+    out_c,
+    out_s,
     positions,
     keys,
     min_n,
@@ -105,6 +116,8 @@ def kld_resample(
 ):
     """Draw the next particle set into out_*; return its size.
 
+    ``pc``, ``ps`` (and ``out_c``, ``out_s``) are the cos and sin of each yaw,
+    carried along so the pose statistics need not compute them again.
     ``positions`` int64 (2^b >= max_n) and ``keys`` int64 (power of two, > 2 max_n)
     are scratch buffers. Each draw is, with probability ``random_prob`` (AMCL's
     recovery), a uniform pose on a free cell, else the particle at the next
@@ -128,25 +141,33 @@ def kld_resample(
     shift = table_shift(keys.shape[0])
     bins = 0
     count = 0
+    limit = kld_limit(0, pf_err, z, min_n, max_n)
+    position = 0  # count with its low ``bits`` bits reversed
     while count < max_n:
         if random_prob > 0.0 and uniform(state) < random_prob:
             cell = free_cells[int(uniform(state) * free_cells.shape[0])]
             out_x[count] = (cell % width + uniform(state)) * resolution
             out_y[count] = (cell // width + uniform(state)) * resolution
             out_t[count] = (2.0 * uniform(state) - 1.0) * math.pi
+            out_c[count] = math.cos(out_t[count])
+            out_s[count] = math.sin(out_t[count])
         else:
-            src = positions[_bit_reverse(count, bits)]
+            src = positions[position]
             out_x[count] = px[src]
             out_y[count] = py[src]
             out_t[count] = pt[src]
+            out_c[count] = pc[src]
+            out_s[count] = ps[src]
         key = bin_key(out_x[count], out_y[count], out_t[count])
         slot = table_slot(keys, key, shift)
         if keys[slot] == _EMPTY:
             keys[slot] = key
             bins += 1
+            limit = kld_limit(bins, pf_err, z, min_n, max_n)
         count += 1
-        if count > kld_limit(bins, pf_err, z, min_n, max_n):
+        if count > limit:
             break
+        position = next_bit_reversed(position, bits)
     return count
 
 

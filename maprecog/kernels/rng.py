@@ -96,12 +96,25 @@ def _rational(num, den, r):
     return top / bottom
 
 
+_C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7 = _CENTRAL_NUM
+_D0, _D1, _D2, _D3, _D4, _D5, _D6, _D7 = _CENTRAL_DEN
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _central_quantile(q):
+    """The quantile at p = 0.5 + q for |q| <= 0.425, as straight-line code that vectorises."""
+    r = 0.180625 - q * q
+    top = ((((((_C7 * r + _C6) * r + _C5) * r + _C4) * r + _C3) * r + _C2) * r + _C1) * r + _C0
+    bottom = ((((((_D7 * r + _D6) * r + _D5) * r + _D4) * r + _D3) * r + _D2) * r + _D1) * r + _D0
+    return q * (top / bottom)
+
+
 @njit(cache=True, nogil=True)
 def normal_quantile(p):
     """Standard normal quantile of p in (0, 1) (AS 241, about 1e-16 relative error)."""
     q = p - 0.5
     if abs(q) <= 0.425:
-        return q * _rational(_CENTRAL_NUM, _CENTRAL_DEN, 0.180625 - q * q)
+        return _central_quantile(q)
     r = math.sqrt(-math.log(p if q < 0.0 else 1.0 - p))
     if r <= 5.0:
         x = _rational(_TAIL_NUM, _TAIL_DEN, r - 1.6)
@@ -110,17 +123,28 @@ def normal_quantile(p):
     return -x if q < 0.0 else x
 
 
-@njit(cache=True, nogil=True)
-def gaussian(state, sigma):
-    """Normal draw with standard deviation ``sigma``, by inverting the CDF at one uniform.
+@njit(cache=True, nogil=True, error_model="numpy")
+def standard_normals(state, count, uniforms, out):
+    """``out[:count]``: ``count`` standard normal draws; ``state`` advances by ``count``.
 
-    Takes one draw of the generator, or none when ``sigma`` is 0. Against
-    Box-Muller (two uniforms, a log, a square root and a cosine per draw) it
-    took the motion model from 0.48 to 0.28 ms at 5,000 particles: 85 % of
-    draws need only the central rational function. The uniform is the centre
-    of one of 2^53 equal bins, so it is never 0 or 1.
+    Draw k inverts the normal CDF at the centre of one of 2^53 equal bins (so
+    never at 0 or 1), the bin picked by the generator's k-th word. Against
+    Box-Muller (two uniforms, a log, a square root and a cosine per draw) this
+    took the motion model from 0.48 to 0.28 ms at 5,000 particles. The generator
+    is counter-based, so the uniforms (into ``uniforms``), and then the central
+    rational function for all of them, are loops the compiler vectorises; only
+    the tail draws (15 %) take the scalar route: 0.29 -> 0.21 ms.
     """
-    if sigma <= 0.0:
-        return 0.0
-    p = (float(next_u64(state) >> _S11) + 0.5) * _INV_2_53
-    return sigma * normal_quantile(p)
+    start = state[0]
+    for k in range(count):
+        z = start + np.uint64(k + 1) * _GOLDEN
+        z = (z ^ (z >> _S30)) * _MIX1
+        z = (z ^ (z >> _S27)) * _MIX2
+        z = z ^ (z >> _S31)
+        uniforms[k] = (float(z >> _S11) + 0.5) * _INV_2_53
+    state[0] = start + np.uint64(count) * _GOLDEN
+    for k in range(count):
+        out[k] = _central_quantile(uniforms[k] - 0.5)
+    for k in range(count):
+        if abs(uniforms[k] - 0.5) > 0.425:
+            out[k] = normal_quantile(uniforms[k])

@@ -63,9 +63,23 @@ def likelihood_field(px, py, pt, n, bx, by, score, inv_resolution, off_map_score
 
 @njit(cache=True, nogil=True, fastmath=True)
 def likelihood_field_steered(
-    px, py, pt, n, bx, by, tables, inv_resolution, off_map_score, off_map_log_score, out, steer
+    px,
+    py,
+    pt,
+    n,
+    bx,
+    by,
+    tables,
+    inv_resolution,
+    off_map_score,
+    off_map_log_score,
+    out,
+    steer,
+    pc,
+    ps,
 ):
-    """:func:`likelihood_field`, and in ``steer`` the sum of log pz over the beams.
+    """:func:`likelihood_field`, in ``steer`` the sum of log pz over the beams, and in
+    ``pc``, ``ps`` each particle's cos and sin of yaw (the pose statistics reuse them).
 
     The sum is a cheap stand-in for the beam model's log-likelihood that steers
     the map-evidence draws (``MapFilter._beam_evidence``). ``tables[r, c]``
@@ -92,6 +106,8 @@ def likelihood_field_steered(
                 total += off_map_log_score
         out[j] = math.log(p)
         steer[j] = total
+        pc[j] = c
+        ps[j] = s
 
 
 @njit(cache=True, nogil=True)
@@ -113,8 +129,12 @@ def likelihood_field_prob(
     scratch,
     counts,
     out,
+    pc,
+    ps,
 ):
     """nav2 likelihood_field_prob: log p = sum of log pz, with optional beam skipping.
+
+    Also writes each particle's cos and sin of yaw into ``pc``, ``ps``.
 
     With beam skipping, a beam counts only if more than ``skip_threshold`` of the
     particles put its endpoint within ``skip_distance`` (m) of an obstacle; if
@@ -128,6 +148,8 @@ def likelihood_field_prob(
     for j in range(n):
         c = math.cos(pt[j])
         s = math.sin(pt[j])
+        pc[j] = c
+        ps[j] = s
         x0 = px[j] * inv_resolution
         y0 = py[j] * inv_resolution
         total = 0.0

@@ -33,8 +33,12 @@ def _find(parent, a):
 
 
 @njit(cache=True, nogil=True)
-def cloud_stats(px, py, pt, w, n, keys, parent, slot_of, used, cluster_w, cluster_sums, out):
+def cloud_stats(
+    px, py, pt, pc, ps, w, n, keys, parent, slot_of, used, cluster_w, cluster_sums, out
+):
     """Fill ``out`` (14 floats) and return the number of clusters.
+
+    ``pc``, ``ps``: cos and sin of each yaw ``pt``, as the sensor models wrote them.
 
     out[0:3]: mean (x, y, yaw) of the heaviest cluster; out[3:6]: mean of the
     whole set; out[6:9]: var x, var y, var yaw; out[9]: cov xy; out[10]: weight
@@ -75,8 +79,8 @@ def cloud_stats(px, py, pt, w, n, keys, parent, slot_of, used, cluster_w, cluste
     for j in range(n):
         wj = w[j]
         root = _find(parent, slot_of[j])
-        c = math.cos(pt[j])
-        s_ = math.sin(pt[j])
+        c = pc[j]
+        s_ = ps[j]
         cluster_w[root] += wj
         cluster_sums[root, 0] += wj * px[j]
         cluster_sums[root, 1] += wj * py[j]
@@ -124,3 +128,11 @@ def cloud_stats(px, py, pt, w, n, keys, parent, slot_of, used, cluster_w, cluste
     out[12] = max(cluster_sums[best, 5] / bw - out[1] * out[1], 0.0)
     out[13] = bins
     return clusters
+
+
+@njit(cache=True, nogil=True)
+def headings(pt, n, pc, ps):
+    """``pc[j], ps[j] = cos, sin of pt[j]``, for models whose sensor kernel does not write them."""
+    for j in range(n):
+        pc[j] = math.cos(pt[j])
+        ps[j] = math.sin(pt[j])

@@ -268,23 +268,11 @@ class MapFilter:
         if self.updates % p.resample_interval == 0 or n > self.capacity:
             self._resample(random_prob)
         n = self.n
-        stats.cloud_stats(
-            self.x,
-            self.y,
-            self.t,
-            self.c,
-            self.s,
-            self.w,
-            n,
-            self.keys,
-            self.parent,
-            self.slot_of,
-            self.used_slots,
-            self.cluster_w,
-            self.cluster_sums,
-            self.summary,
-        )
-        not_free = field.count_not_free(self.x, self.y, n, self.free, 1.0 / self.resolution)
+        not_free = stats.cloud_summary(
+            self.x, self.y, self.t, self.c, self.s, self.w, n, self.keys, self.parent,
+            self.slot_of, self.used_slots, self.cluster_w, self.cluster_sums, self.summary,
+            self.free, 1.0 / self.resolution,
+        )  # fmt: skip
         s = self.summary
         cov = np.zeros((3, 3))
         cov[0, 0], cov[1, 1], cov[2, 2] = s[6], s[7], s[8]
@@ -347,19 +335,20 @@ class MapFilter:
         """
         k = min(EVIDENCE_SAMPLES, n)
         temp = self.evidence_temperature
-        if self.params.laser_model_type == "beam":
-            base, proposal, log_g = filter_evidence, self.w, self.loglik
+        steered = self.params.laser_model_type != "beam"
+        if not steered:
+            log_g = self.loglik
         else:
             if self.score_tables is None:
                 # likelihood_field filled self.steer while scoring; the _prob model's
                 # own likelihood is already a sum of log pz (over the beams it keeps).
                 self.steer[:n] = self.loglik[:n]
             log_g = self.steer
-            shift = evidence.steered_proposal(self.w, self.loglik, log_g, n, temp, self.proposal)
-            base = filter_evidence + shift
-            proposal = self.proposal
-        index = resample.systematic_indices(proposal, n, k, self.state)
-        evidence.gather_poses(index, self.x, self.y, self.t, self._ex, self._ey, self._et)
+        shift, index = evidence.evidence_draws(
+            self.w, self.loglik, log_g, n, temp, steered, self.proposal, k, self.state,
+            self.x, self.y, self.t, self._ex, self._ey, self._et,
+        )  # fmt: skip
+        base = filter_evidence + shift
         self._in_chunks(
             k,
             lambda a, b: self._beam(

@@ -603,3 +603,60 @@ def test_log_mean_ratio_is_the_importance_weighted_evidence():
     log_mean, best = evidence.log_mean_ratio(b, 12, 0.1, log_g, index)
     assert log_mean == pytest.approx(np.log(np.mean(np.exp(0.1 * b - log_g[index]))))
     assert best == b.max()
+
+
+@pytest.mark.parametrize("steered", [True, False])
+def test_evidence_draws_follow_the_proposal_and_gather_the_drawn_poses(steered):
+    rng_ = np.random.default_rng(9)
+    n, k = 500, 64
+    w = rng_.random(n)
+    w /= w.sum()
+    loglik = rng_.uniform(0.0, 4.0, n)
+    log_g = rng_.uniform(-40.0, 0.0, n)
+    px, py, pt = rng_.random((3, n))
+    ex, ey, et = np.empty((3, k))
+    proposal = np.empty(n)
+    state = _state(3)
+    shift, index = evidence.evidence_draws(
+        w, loglik, log_g.copy(), n, 0.1, steered, proposal, k, state, px, py, pt, ex, ey, et
+    )
+    want_proposal, want_shift = w, 0.0
+    if steered:
+        want_proposal = np.empty(n)
+        want_shift = evidence.steered_proposal(w, loglik, log_g.copy(), n, 0.1, want_proposal)
+    assert shift == want_shift
+    want_index = resample.systematic_indices(want_proposal, n, k, _state(3))
+    assert index.tolist() == want_index.tolist()
+    assert state[0] == rng.skipped(_state(3), 1)[0]  # one uniform for the whole comb
+    assert (ex.tolist(), ey.tolist(), et.tolist()) == (
+        px[index].tolist(),
+        py[index].tolist(),
+        pt[index].tolist(),
+    )
+
+
+def test_cloud_summary_is_the_statistics_and_the_not_free_count():
+    rng_ = np.random.default_rng(10)
+    n, table = 300, 1024
+    px, py = rng_.uniform(-0.2, 1.2, n), rng_.uniform(-0.2, 1.2, n)
+    pt = rng_.uniform(-np.pi, np.pi, n)
+    w = rng_.random(n)
+    free = (rng_.random((20, 20)) < 0.7).astype(np.uint8)
+
+    def scratch():
+        return (
+            np.empty(table, np.int64),
+            np.empty(table, np.int64),
+            np.empty(n, np.int64),
+            np.empty(table, np.int64),
+            np.empty(table),
+            np.empty((table, 6)),
+        )
+
+    out, want = np.empty(14), np.empty(14)
+    not_free = stats.cloud_summary(
+        px, py, pt, np.cos(pt), np.sin(pt), w, n, *scratch(), out, free, 20.0
+    )
+    stats.cloud_stats(px, py, pt, np.cos(pt), np.sin(pt), w, n, *scratch(), want)
+    assert not_free == field.count_not_free(px, py, n, free, 20.0) > 0
+    assert out.tolist() == want.tolist()

@@ -3,7 +3,8 @@
 ``MapFilter._beam_evidence`` draws a few particles from the prior weight times g
 (a tempered stand-in for the beam model's likelihood), scores them with the beam
 model and averages b / g. These kernels hold the arithmetic over the whole cloud,
-so the driver calls three kernels instead of a dozen array operations per update.
+so the driver makes two calls around the beam model instead of a dozen array
+operations per update.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from maprecog.kernels.resample import systematic_indices
 
 
 @njit(cache=True, nogil=True)
@@ -47,6 +50,29 @@ def gather_poses(index, px, py, pt, out_x, out_y, out_t):
 
 
 @njit(cache=True, nogil=True)
+def evidence_draws(
+    w, loglik, log_g, n, temperature, steered, proposal, k, state, px, py, pt, out_x, out_y, out_t
+):
+    """Draw ``k`` particles systematically for the map evidence; (log shift, their indices).
+
+    ``steered``: draw from w * g / l (:func:`steered_proposal`, which tempers
+    ``log_g`` in place; the shift is its normaliser), else from ``w`` (shift 0).
+    The drawn poses go to ``out_*``. One call, so the thread takes the
+    interpreter lock once for all three steps.
+    """
+    shift = 0.0
+    if steered:
+        shift = steered_proposal(w, loglik, log_g, n, temperature, proposal)
+        index = systematic_indices(proposal, n, k, state)
+    else:
+        index = systematic_indices(w, n, k, state)
+    gather_poses(index, px, py, pt, out_x, out_y, out_t)
+    return shift, index
+
+
+# O(k) for the k = 256 draws: shorter than a hand-over of the interpreter lock
+# between threads, so it keeps the lock.
+@njit(cache=True)
 def log_mean_ratio(draw_loglik, k, temperature, log_g, index):
     """(log of the mean over the k draws of exp(T b - log g), the largest b).
 

@@ -71,7 +71,7 @@ def _differential_noise(old, new, alpha1, alpha2, alpha3, alpha4):
     return rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)  # O(1), so it keeps the interpreter lock (see rng.skipped)
 def differential_draws(old, new, alpha1, alpha2, alpha3, alpha4):
     """Random draws :func:`sample_differential` takes per particle for this motion."""
     _, _, _, sd_rot1, sd_trans, sd_rot2 = _differential_noise(
@@ -120,7 +120,7 @@ def _omni_noise(old, new, alpha1, alpha2, alpha3, alpha4, alpha5):
     return trans, rot, bearing, sd_trans, sd_rot, sd_strafe
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)  # O(1), so it keeps the interpreter lock (see rng.skipped)
 def omnidirectional_draws(old, new, alpha1, alpha2, alpha3, alpha4, alpha5):
     """Random draws :func:`sample_omnidirectional` takes per particle for this motion."""
     _, _, _, sd_trans, sd_rot, sd_strafe = _omni_noise(

@@ -32,7 +32,9 @@ def next_u64(state):
     return z ^ (z >> _S31)
 
 
-@njit(cache=True, nogil=True)
+# O(1): called from Python per update, where releasing the interpreter lock costs
+# more than the call (another thread may take it, and this one then waits).
+@njit(cache=True)
 def skipped(state, draws):
     """The state ``draws`` calls of :func:`next_u64` after ``state[0]``, as a new array.
 

@@ -12,6 +12,7 @@ import math
 
 from numba import njit
 
+from maprecog.kernels.field import count_not_free
 from maprecog.kernels.resample import _EMPTY, YAW_BINS, bin_key, table_shift, table_slot, unpack_key
 
 # Half of the 26 neighbours of a bin: linking each bin to these links all pairs.
@@ -136,3 +137,16 @@ def headings(pt, n, pc, ps):
     for j in range(n):
         pc[j] = math.cos(pt[j])
         ps[j] = math.sin(pt[j])
+
+
+@njit(cache=True, nogil=True)
+def cloud_summary(
+    px, py, pt, pc, ps, w, n, keys, parent, slot_of, used, cluster_w, cluster_sums, out, free,
+    inv_resolution,
+):  # fmt: skip
+    """:func:`cloud_stats` into ``out``, and the number of particles on cells that are not free.
+
+    The filter's last step, in one call: see ``field.count_not_free`` for ``free``.
+    """
+    cloud_stats(px, py, pt, pc, ps, w, n, keys, parent, slot_of, used, cluster_w, cluster_sums, out)
+    return count_not_free(px, py, n, free, inv_resolution)

@@ -194,26 +194,29 @@ class Recogniser:
             self.blind_updates += 1
         old = self.last_odom
         self._share_cores()
-        steps = self._update_filters(old, odom, laser)
+        steps, map_steps = self._update_filters(old, odom, laser)
         self.last_odom = odom
         self._last_steps = steps
-        return self._record(steps, scan, index, blind=laser.valid_x.size == 0)
+        return self._record(map_steps, scan, index, blind=laser.valid_x.size == 0)
 
     def _update_filters(
         self, old: np.ndarray | None, odom: np.ndarray, laser: LaserFrame
-    ) -> list[FilterStep]:
+    ) -> tuple[list[FilterStep], list[MapStep]]:
         """Update every filter, the calling thread and the pool's taking the next map in turn.
 
         Maps go longest first by their last update's time (their particle count
         before any), so no thread is left with a long update at the end. The
         calling thread works too, and the threads take maps from one shared
         list: one hand-off per update, not one per map (each cost 30-55 us here).
+        The thread that updates a map also computes its likelihood, which takes
+        that work (about 10 us a map) off the serial part of the update.
         """
         filters = self.filters
         order = sorted(
             range(len(filters)), key=lambda i: (-filters[i].update_seconds, -filters[i].n)
         )
         steps: list[FilterStep | None] = [None] * len(filters)
+        map_steps: list[MapStep | None] = [None] * len(filters)
         queue = iter(order)
         lock = threading.Lock()
         abandoned = threading.Event()  # the calling thread failed (Ctrl-C): take no more maps
@@ -225,6 +228,7 @@ class Recogniser:
                 if i is None:
                     return
                 steps[i] = filters[i].update(old, odom, laser)
+                map_steps[i] = self._map_step(steps[i])
 
         helpers = [self.pool.submit(work) for _ in range(self.workers - 1)]
         try:
@@ -235,21 +239,21 @@ class Recogniser:
         finally:
             for helper in helpers:
                 helper.result()
-        return steps
+        return steps, map_steps
 
-    def _record(self, steps: list[FilterStep], scan: Scan, index: int, blind: bool) -> StepRecord:
-        """Fold one update into the belief; a blind scan (no valid beam) leaves it as it is."""
+    def _map_step(self, step: FilterStep) -> MapStep:
+        """One map's likelihood for the belief, from its filter update."""
         b = self.params.belief
-        per_map = {}
-        logs = np.empty(len(steps))
-        fits = np.array([st.fit for st in steps])
-        for i, (name, st) in enumerate(zip(self.names, steps, strict=True)):
-            f = invalid_fraction(st.not_free, st.particles)
-            norm = covariance_norm(st.covariance, b.cov_norm)
-            logs[i] = log_likelihood(b.likelihood, f, norm, st.log_evidence)
-            per_map[name] = MapStep(
-                f, norm, st.particles, float(logs[i]), st.log_evidence, st.fit, st.bins
-            )
+        f = invalid_fraction(step.not_free, step.particles)
+        norm = covariance_norm(step.covariance, b.cov_norm)
+        log_l = log_likelihood(b.likelihood, f, norm, step.log_evidence)
+        return MapStep(f, norm, step.particles, log_l, step.log_evidence, step.fit, step.bins)
+
+    def _record(self, map_steps: list[MapStep], scan: Scan, index: int, blind: bool) -> StepRecord:
+        """Fold one update into the belief; a blind scan (no valid beam) leaves it as it is."""
+        per_map = dict(zip(self.names, map_steps, strict=True))
+        logs = np.array([ms.log_likelihood for ms in map_steps])
+        fits = np.array([ms.fit for ms in map_steps])
         if blind:
             # No return at all is a sensor problem more often than open space: it
             # must not move the belief or count as explaining the scan.

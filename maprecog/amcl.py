@@ -201,6 +201,7 @@ class MapFilter:
         self.block = field.cell_distances(blocking)
         k = EVIDENCE_SAMPLES
         self._ex, self._ey, self._et, self._eloglik = (np.empty(k) for _ in range(4))
+        self._slot = np.empty(k, dtype=np.int64)  # draw -> its distinct pose
         if p.laser_model_type == "beam":
             self._build_range_table()
             return
@@ -344,13 +345,13 @@ class MapFilter:
                 # own likelihood is already a sum of log pz (over the beams it keeps).
                 self.steer[:n] = self.loglik[:n]
             log_g = self.steer
-        shift, index = evidence.evidence_draws(
+        shift, index, distinct = evidence.evidence_draws(
             self.w, self.loglik, log_g, n, temp, steered, self.proposal, k, self.state,
-            self.x, self.y, self.t, self._ex, self._ey, self._et,
+            self.x, self.y, self.t, self._ex, self._ey, self._et, self._slot,
         )  # fmt: skip
         base = filter_evidence + shift
         self._in_chunks(
-            k,
+            distinct,
             lambda a, b: self._beam(
                 laser,
                 self._ex[a:b],
@@ -362,7 +363,7 @@ class MapFilter:
             ),
             MIN_BEAM_CHUNK,
         )
-        log_mean, best = evidence.log_mean_ratio(self._eloglik, k, temp, log_g, index)
+        log_mean, best = evidence.log_mean_ratio(self._eloglik, self._slot, k, temp, log_g, index)
         return base + log_mean, best / laser.ranges.size
 
     def _beam(self, laser, x, y, t, n, out, product=False) -> None:

@@ -600,25 +600,33 @@ def test_log_mean_ratio_is_the_importance_weighted_evidence():
     log_g = rng_.uniform(-50.0, 0.0, 30)
     index = rng_.integers(0, 30, 12)
     b = rng_.uniform(-300.0, -20.0, 12)
-    log_mean, best = evidence.log_mean_ratio(b, 12, 0.1, log_g, index)
+    log_mean, best = evidence.log_mean_ratio(b, np.arange(12), 12, 0.1, log_g, index)
     assert log_mean == pytest.approx(np.log(np.mean(np.exp(0.1 * b - log_g[index]))))
     assert best == b.max()
+    # Repeated draws read one score: the same as scoring each draw on its own.
+    index = np.sort(index)
+    distinct, slot = np.unique(index, return_inverse=True)
+    b_distinct = rng_.uniform(-300.0, -20.0, distinct.size)
+    log_mean, best = evidence.log_mean_ratio(b_distinct, slot, 12, 0.1, log_g, index)
+    want = evidence.log_mean_ratio(b_distinct[slot], np.arange(12), 12, 0.1, log_g, index)
+    assert (log_mean, best) == want
 
 
 @pytest.mark.parametrize("steered", [True, False])
-def test_evidence_draws_follow_the_proposal_and_gather_the_drawn_poses(steered):
+def test_evidence_draws_follow_the_proposal_and_gather_each_drawn_pose_once(steered):
     rng_ = np.random.default_rng(9)
     n, k = 500, 64
-    w = rng_.random(n)
+    w = rng_.random(n) ** 8  # peaked: some particles are drawn more than once
     w /= w.sum()
     loglik = rng_.uniform(0.0, 4.0, n)
     log_g = rng_.uniform(-40.0, 0.0, n)
     px, py, pt = rng_.random((3, n))
-    ex, ey, et = np.empty((3, k))
+    ex, ey, et = np.full((3, k), np.nan)
+    slot = np.empty(k, dtype=np.int64)
     proposal = np.empty(n)
     state = _state(3)
-    shift, index = evidence.evidence_draws(
-        w, loglik, log_g.copy(), n, 0.1, steered, proposal, k, state, px, py, pt, ex, ey, et
+    shift, index, distinct = evidence.evidence_draws(
+        w, loglik, log_g.copy(), n, 0.1, steered, proposal, k, state, px, py, pt, ex, ey, et, slot
     )
     want_proposal, want_shift = w, 0.0
     if steered:
@@ -628,11 +636,13 @@ def test_evidence_draws_follow_the_proposal_and_gather_the_drawn_poses(steered):
     want_index = resample.systematic_indices(want_proposal, n, k, _state(3))
     assert index.tolist() == want_index.tolist()
     assert state[0] == rng.skipped(_state(3), 1)[0]  # one uniform for the whole comb
-    assert (ex.tolist(), ey.tolist(), et.tolist()) == (
+    assert distinct == np.unique(index).size < k
+    assert (ex[slot].tolist(), ey[slot].tolist(), et[slot].tolist()) == (
         px[index].tolist(),
         py[index].tolist(),
         pt[index].tolist(),
     )
+    assert np.isnan(ex[distinct:]).all()
 
 
 def test_cloud_summary_is_the_statistics_and_the_not_free_count():

@@ -4,7 +4,7 @@
 (a tempered stand-in for the beam model's likelihood), scores them with the beam
 model and averages b / g. These kernels hold the arithmetic over the whole cloud,
 so the driver makes two calls around the beam model instead of a dozen array
-operations per update.
+operations per update; only distinct drawn particles are scored.
 """
 
 from __future__ import annotations
@@ -41,23 +41,36 @@ def steered_proposal(w, loglik, log_g, n, temperature, proposal):
 
 
 @njit(cache=True, nogil=True)
-def gather_poses(index, px, py, pt, out_x, out_y, out_t):
-    """out_*[i] = p*[index[i]]: the drawn particles' poses."""
+def gather_distinct_poses(index, px, py, pt, out_x, out_y, out_t, slot):
+    """Poses of the distinct particles in ``index`` (non-decreasing) into out_*; their count.
+
+    ``slot[i]`` is where draw i's pose went. Systematic draws from a peaked
+    proposal repeat particles (a tenth to two fifths of the 256 draws on the
+    bundled logs), and a repeat need not be ray-cast again.
+    """
+    count = 0
     for i in range(index.shape[0]):
-        out_x[i] = px[index[i]]
-        out_y[i] = py[index[i]]
-        out_t[i] = pt[index[i]]
+        if count == 0 or index[i] != index[i - 1]:
+            out_x[count] = px[index[i]]
+            out_y[count] = py[index[i]]
+            out_t[count] = pt[index[i]]
+            count += 1
+        slot[i] = count - 1
+    return count
 
 
 @njit(cache=True, nogil=True)
 def evidence_draws(
-    w, loglik, log_g, n, temperature, steered, proposal, k, state, px, py, pt, out_x, out_y, out_t
-):
-    """Draw ``k`` particles systematically for the map evidence; (log shift, their indices).
+    w, loglik, log_g, n, temperature, steered, proposal, k, state, px, py, pt, out_x, out_y,
+    out_t, slot,
+):  # fmt: skip
+    """Draw ``k`` particles systematically for the map evidence.
 
+    Returns (log shift, the drawn indices, the number of distinct ones).
     ``steered``: draw from w * g / l (:func:`steered_proposal`, which tempers
     ``log_g`` in place; the shift is its normaliser), else from ``w`` (shift 0).
-    The drawn poses go to ``out_*``. One call, so the thread takes the
+    The distinct drawn poses go to ``out_*``, ``slot`` as in
+    :func:`gather_distinct_poses`. One call, so the thread takes the
     interpreter lock once for all three steps.
     """
     shift = 0.0
@@ -66,28 +79,29 @@ def evidence_draws(
         index = systematic_indices(proposal, n, k, state)
     else:
         index = systematic_indices(w, n, k, state)
-    gather_poses(index, px, py, pt, out_x, out_y, out_t)
-    return shift, index
+    distinct = gather_distinct_poses(index, px, py, pt, out_x, out_y, out_t, slot)
+    return shift, index, distinct
 
 
 # O(k) for the k = 256 draws: shorter than a hand-over of the interpreter lock
 # between threads, so it keeps the lock.
 @njit(cache=True)
-def log_mean_ratio(draw_loglik, k, temperature, log_g, index):
+def log_mean_ratio(distinct_loglik, slot, k, temperature, log_g, index):
     """(log of the mean over the k draws of exp(T b - log g), the largest b).
 
-    ``draw_loglik`` holds each draw's beam-model log-likelihood b; ``log_g`` the
-    tempered stand-in of every particle, read at the drawn ``index``.
+    Draw i's beam-model log-likelihood b is ``distinct_loglik[slot[i]]``;
+    ``log_g`` is the tempered stand-in of every particle, read at the drawn ``index``.
     """
     top = -np.inf
     best = -np.inf
     for i in range(k):
-        ratio = draw_loglik[i] * temperature - log_g[index[i]]
+        b = distinct_loglik[slot[i]]
+        ratio = b * temperature - log_g[index[i]]
         if ratio > top:
             top = ratio
-        if draw_loglik[i] > best:
-            best = draw_loglik[i]
+        if b > best:
+            best = b
     total = 0.0
     for i in range(k):
-        total += math.exp(draw_loglik[i] * temperature - log_g[index[i]] - top)
+        total += math.exp(distinct_loglik[slot[i]] * temperature - log_g[index[i]] - top)
     return top + math.log(total / k), best

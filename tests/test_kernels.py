@@ -97,6 +97,25 @@ def _fine_cast(blocking, ox, oy, dx, dy, max_cells):
     return max_cells
 
 
+@pytest.mark.parametrize(
+    ("ox", "oy", "max_cells"),
+    [(3.5, 3.5, 300.0), (-2.0, 10.0, 300.0), (60.0, 10.0, 300.0), (10.5, 10.5, 0.3)],
+    ids=["in a wall", "left of the map", "right of the map", "range under a step"],
+)
+def test_rays_from_an_origin_that_ends_them_at_once_match_single_rays(ox, oy, max_cells):
+    blocking = np.zeros((20, 30), dtype=np.uint8)
+    blocking[2:6, 2:6] = 1
+    block = field.cell_distances(blocking)
+    angles = np.linspace(-np.pi, np.pi, 9)
+    dx, dy = np.cos(angles), np.sin(angles)
+    out = np.empty(9)
+    sensor.march_rays(block, ox, oy, dx, dy, max_cells, out)
+    singles = [
+        sensor.march_ray(block, ox, oy, a, b, max_cells) for a, b in zip(dx, dy, strict=True)
+    ]
+    assert out.tolist() == singles
+
+
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2**32 - 1))
 def test_marched_rays_match_a_fine_ray_cast(seed):

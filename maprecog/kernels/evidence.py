@@ -45,8 +45,8 @@ def gather_distinct_poses(index, px, py, pt, out_x, out_y, out_t, slot):
     """Poses of the distinct particles in ``index`` (non-decreasing) into out_*; their count.
 
     ``slot[i]`` is where draw i's pose went. Systematic draws from a peaked
-    proposal repeat particles (a tenth to two fifths of the 256 draws on the
-    bundled logs), and a repeat need not be ray-cast again.
+    proposal repeat particles (7-42 % of the 256 draws on the bundled logs),
+    and a repeat need not be ray-cast again.
     """
     count = 0
     for i in range(index.shape[0]):

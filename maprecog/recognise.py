@@ -209,7 +209,7 @@ class Recogniser:
         calling thread works too, and the threads take maps from one shared
         list: one hand-off per update, not one per map (each cost 30-55 us here).
         The thread that updates a map also computes its likelihood, which takes
-        that work (about 10 us a map) off the serial part of the update.
+        that work (about 17 us a map, 8 bundled maps) off the serial part of the update.
         """
         filters = self.filters
         order = sorted(

@@ -23,13 +23,19 @@ _INV_2_53 = 1.0 / 9007199254740992.0
 
 
 @njit(cache=True, nogil=True)
+def _mixed(z):
+    """SplitMix64's output: 64 random bits from the state word ``z``."""
+    z = (z ^ (z >> _S30)) * _MIX1
+    z = (z ^ (z >> _S27)) * _MIX2
+    return z ^ (z >> _S31)
+
+
+@njit(cache=True, nogil=True)
 def next_u64(state):
     """Advance ``state[0]`` and return the next 64 random bits."""
     z = state[0] + _GOLDEN
     state[0] = z
-    z = (z ^ (z >> _S30)) * _MIX1
-    z = (z ^ (z >> _S27)) * _MIX2
-    return z ^ (z >> _S31)
+    return _mixed(z)
 
 
 # O(1): called from Python per update, where releasing the interpreter lock costs
@@ -139,10 +145,7 @@ def standard_normals(state, count, uniforms, out):
     """
     start = state[0]
     for k in range(count):
-        z = start + np.uint64(k + 1) * _GOLDEN
-        z = (z ^ (z >> _S30)) * _MIX1
-        z = (z ^ (z >> _S27)) * _MIX2
-        z = z ^ (z >> _S31)
+        z = _mixed(start + np.uint64(k + 1) * _GOLDEN)  # next_u64's k-th word, counted
         uniforms[k] = (float(z >> _S11) + 0.5) * _INV_2_53
     state[0] = start + np.uint64(count) * _GOLDEN
     for k in range(count):

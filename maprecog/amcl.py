@@ -81,36 +81,81 @@ class LaserFrame:
 
     @classmethod
     def build(cls, ranges: np.ndarray, geometry: ScanGeometry, params: AmclParams) -> LaserFrame:
-        """The scan at a LaserScan message's precision (float32), then nav2's beam selection.
+        """The scan prepared as :meth:`BeamSelection.frame` does (see there)."""
+        return BeamSelection.of(geometry, params).frame(ranges)
 
-        Rounding the ranges, angles and limits to float32 first makes a log give the
-        same run whether it comes as CSV (float64 text) or as a ROS bag (float32): a
-        particle filter turns a 1e-7 m difference into a different run.
+
+@dataclass(frozen=True)
+class BeamSelection:
+    """What preparing a scan takes from the scan geometry and the parameters alone.
+
+    A run's scans share one geometry, so the recogniser makes this once and
+    then prepares each scan with :meth:`frame`: the angles, their cosines and
+    the limits are not recomputed per scan, on the serial part of an update.
+    """
+
+    index: np.ndarray  # the selected beams
+    bearings: np.ndarray  # their angles in the laser frame (rad)
+    cos_b: np.ndarray
+    sin_b: np.ndarray
+    cos_base: np.ndarray  # cos and sin of the angles in the base frame (laser yaw added)
+    sin_base: np.ndarray
+    range_min: float  # the model's limits
+    range_max: float
+    sensor_max: float  # the scan's own range_max (float32)
+    laser_x: float
+    laser_y: float
+
+    @classmethod
+    def of(cls, geometry: ScanGeometry, params: AmclParams) -> BeamSelection:
+        """Angles and limits at a LaserScan message's precision (float32), nav2's beam selection.
+
+        Rounding the angles and limits (and, in :meth:`frame`, the ranges) to float32
+        first makes a log give the same run whether it comes as CSV (float64 text)
+        or as a ROS bag (float32): a particle filter turns a 1e-7 m difference into
+        a different run.
         """
         geometry = _as_float32(geometry)
         index = selected_beams(geometry.n_beams, params.max_beams)
-        bearings = geometry.angle_min + geometry.angle_increment * index
-        picked = np.asarray(ranges, dtype=np.float32)[index].astype(np.float64)
+        bearings = np.ascontiguousarray(
+            geometry.angle_min + geometry.angle_increment * index, dtype=np.float64
+        )
         range_min, range_max = model_range_limits(params, geometry)
+        lx, ly, lyaw = params.laser_pose
+        base = bearings + lyaw
+        return cls(
+            index=index,
+            bearings=bearings,
+            cos_b=np.cos(bearings),
+            sin_b=np.sin(bearings),
+            cos_base=np.cos(base),
+            sin_base=np.sin(base),
+            range_min=range_min,
+            range_max=range_max,
+            sensor_max=geometry.range_max,
+            laser_x=lx,
+            laser_y=ly,
+        )
+
+    def frame(self, ranges: np.ndarray) -> LaserFrame:
+        """One scan: its selected ranges (float32, as a LaserScan holds them), valid endpoints."""
+        picked = np.asarray(ranges, dtype=np.float32)[self.index].astype(np.float64)
         with np.errstate(invalid="ignore"):
             valid = (
                 np.isfinite(picked)
-                & (picked > range_min)
-                & (picked < geometry.range_max)
-                & (picked < range_max)
+                & (picked > self.range_min)
+                & (picked < self.sensor_max)
+                & (picked < self.range_max)
             )
-        model_ranges = np.where(valid, picked, range_max)
-        lx, ly, lyaw = params.laser_pose
-        angle = bearings[valid] + lyaw
         r = picked[valid]
-        return cls(
-            valid_x=np.ascontiguousarray(lx + r * np.cos(angle)),
-            valid_y=np.ascontiguousarray(ly + r * np.sin(angle)),
-            bearings=np.ascontiguousarray(bearings, dtype=np.float64),
-            cos_b=np.cos(bearings),
-            sin_b=np.sin(bearings),
-            ranges=np.ascontiguousarray(model_ranges),
-            range_max=range_max,
+        return LaserFrame(
+            valid_x=np.ascontiguousarray(self.laser_x + r * self.cos_base[valid]),
+            valid_y=np.ascontiguousarray(self.laser_y + r * self.sin_base[valid]),
+            bearings=self.bearings,
+            cos_b=self.cos_b,
+            sin_b=self.sin_b,
+            ranges=np.ascontiguousarray(np.where(valid, picked, self.range_max)),
+            range_max=self.range_max,
         )
 
 

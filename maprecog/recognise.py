@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from maprecog.amcl import FilterStep, LaserFrame, MapFilter, model_range_limits
+from maprecog.amcl import BeamSelection, FilterStep, LaserFrame, MapFilter, model_range_limits
 from maprecog.belief import BeliefTracker, covariance_norm, invalid_fraction, log_likelihood
 from maprecog.config import RunParams
 from maprecog.errors import MaprecogError, ScanLogError
@@ -115,6 +115,7 @@ class Recogniser:
         self.tracker = BeliefTracker(len(grids), b.threshold, b.min_fit, b.stop)
         self.filters: list[MapFilter] | None = None
         self.geometry = None
+        self.beams: BeamSelection | None = None  # the scans' beam selection, from the first
         self.last_odom: np.ndarray | None = None
         self.history: list[StepRecord] = []
         self.keep_history = keep_history
@@ -141,6 +142,7 @@ class Recogniser:
             # The source recorded where the laser sits (a bag's /tf_static): that wins.
             amcl = self.params.amcl.replace(laser_pose=tuple(scan.geometry.laser_pose))
             self.params = dataclasses.replace(self.params, amcl=amcl)
+        self.beams = BeamSelection.of(scan.geometry, self.params.amcl)
         _, range_max = model_range_limits(self.params.amcl, scan.geometry)
         seeds = [map_seed(self.params.seed, name) for name in self.names]
         self.filters = list(
@@ -189,7 +191,7 @@ class Recogniser:
             self.last_odom, odom, a.update_min_d, a.update_min_a
         ):
             return None
-        laser = LaserFrame.build(scan.ranges, scan.geometry, a)
+        laser = self.beams.frame(scan.ranges)
         if laser.valid_x.size == 0:
             self.blind_updates += 1
         old = self.last_odom

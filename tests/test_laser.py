@@ -1,0 +1,90 @@
+"""Scan preparation against nav2's rules, beam by beam: selection, no-return, endpoints."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from maprecog.amcl import BeamSelection, LaserFrame
+from maprecog.config import AmclParams
+from maprecog.scans import ScanGeometry
+
+RANGE_MIN, RANGE_MAX = 0.1, 30.0
+
+
+def f32(value: float) -> float:
+    return float(np.float32(value))
+
+
+def reference(ranges, geometry: ScanGeometry, params: AmclParams):
+    """(selected model ranges, valid endpoints) one beam at a time, as nav2's AMCL takes them."""
+    n = geometry.n_beams
+    step = max((n - 1) // (params.max_beams - 1), 1)
+    range_min = max(f32(geometry.range_min), params.laser_min_range)
+    range_max = params.laser_max_range if params.laser_max_range > 0 else f32(geometry.range_max)
+    lx, ly, lyaw = params.laser_pose
+    model, ends = [], []
+    for i in range(0, n, step):
+        r = f32(ranges[i])
+        valid = math.isfinite(r) and range_min < r < f32(geometry.range_max) and r < range_max
+        model.append(r if valid else range_max)
+        if valid:
+            bearing = f32(geometry.angle_min) + f32(geometry.angle_increment) * i + lyaw
+            ends.append((lx + r * math.cos(bearing), ly + r * math.sin(bearing)))
+    return np.array(model), np.array(ends).reshape(-1, 2)
+
+
+readings = st.one_of(
+    st.floats(0.0, 40.0),
+    st.sampled_from([math.nan, math.inf, -math.inf, RANGE_MIN, RANGE_MAX, 0.0]),
+)
+
+
+@st.composite
+def scans(draw):
+    n = draw(st.integers(2, 400))
+    geometry = ScanGeometry(
+        angle_min=draw(st.floats(-math.pi, 0.0)),
+        angle_increment=draw(st.floats(1e-3, 0.05)),
+        range_min=RANGE_MIN,
+        range_max=RANGE_MAX,
+        n_beams=n,
+    )
+    params = AmclParams(
+        max_beams=draw(st.integers(2, 120)),
+        laser_max_range=draw(st.sampled_from([-1.0, 12.0, 100.0])),
+        laser_pose=(draw(st.floats(-0.5, 0.5)), draw(st.floats(-0.5, 0.5)), draw(st.floats(-3, 3))),
+    )
+    ranges = [draw(readings) for _ in range(n)]
+    return np.array(ranges), geometry, params
+
+
+@given(scans())
+@settings(max_examples=150, deadline=None)
+def test_a_prepared_scan_follows_nav2_beam_by_beam(case):
+    ranges, geometry, params = case
+    laser = LaserFrame.build(ranges, geometry, params)
+    model, ends = reference(ranges, geometry, params)
+    np.testing.assert_array_equal(laser.ranges, model)
+    assert laser.bearings.size == model.size
+    np.testing.assert_allclose(laser.valid_x, ends[:, 0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(laser.valid_y, ends[:, 1], rtol=0, atol=1e-12)
+
+
+def test_one_selection_prepares_every_scan_of_a_run_as_a_fresh_build_would():
+    rng = np.random.default_rng(3)
+    geometry = ScanGeometry(-math.pi / 2, math.pi / 180, RANGE_MIN, RANGE_MAX, 181)
+    params = AmclParams(laser_pose=(0.2, -0.1, 0.3))
+    selection = BeamSelection.of(geometry, params)
+    frames = []
+    for _ in range(3):
+        ranges = rng.uniform(0.0, 35.0, geometry.n_beams)
+        ranges[rng.integers(0, geometry.n_beams, 20)] = np.nan
+        frames.append((selection.frame(ranges), LaserFrame.build(ranges, geometry, params)))
+    for shared, fresh in frames:  # checked after all three: no frame changed an earlier one
+        for name in ("valid_x", "valid_y", "bearings", "cos_b", "sin_b", "ranges"):
+            np.testing.assert_array_equal(getattr(shared, name), getattr(fresh, name))
+        assert shared.range_max == fresh.range_max

@@ -9,7 +9,8 @@ carry over between machines where the absolute times do not. Sections:
    and the full likelihood-field update
 3. resampling + KLD on a spread and on a converged cloud
 4. one recognition step against the number of candidate maps, 1 vs 2 threads, after
-   the host's own 2-thread ceiling (two copies of an arithmetic-only loop)
+   the host's own 2-thread ceilings (two copies of an arithmetic-only loop, and of
+   the likelihood-field kernel, which shows when the host puts both CPUs on one core)
 5. ``maprecog run`` as a process: cold vs warm numba cache, peak memory vs map size
 
     python benchmarks/bench.py [--quick] [--only 1,3]
@@ -522,55 +523,120 @@ def busy_loop(steps: int) -> float:
     return x
 
 
-def ceiling_row(pool: ThreadPoolExecutor, samples: int = 15, steps: int = 20_000_000) -> Row:
-    """Two copies of :func:`busy_loop` on 2 threads against one after the other.
+def ceiling_row(pool: ThreadPoolExecutor, name: str, case: str, copy, samples: int = 15) -> Row:
+    """Two copies of ``copy(k)`` (k = 0, 1) on 2 threads against one after the other.
 
-    The most any 2-thread code can gain on this host: 2.0 on two free cores,
-    less while the host gives its two virtual CPUs less than two cores.
+    2.0 on two free cores, less while the host runs its two virtual CPUs on
+    less than two whole cores.
     """
-    busy_loop(1000)  # compile
+    copy(0)  # compile, warm
     ones, twos = [], []
     for _ in range(samples):
         start = time.perf_counter()
-        busy_loop(steps)
-        ones.append(2.0 * (time.perf_counter() - start))
+        copy(0)
+        copy(1)
+        ones.append(time.perf_counter() - start)
         start = time.perf_counter()
-        for future in [pool.submit(busy_loop, steps) for _ in range(2)]:
+        for future in [pool.submit(copy, k) for k in range(2)]:
             future.result()
         twos.append(time.perf_counter() - start)
     ratios = sorted(one / two for one, two in zip(ones, twos, strict=True))
     return Row(
         4,
-        "host ceiling: 2 copies of a compute-only loop (ms)",
-        f"{steps:,} steps each",
+        f"host ceiling: 2 copies of {name} (ms)",
+        case,
         f"2 threads {median_ms(twos):.1f}",
         f"1 thread {median_ms(ones):.1f}",
         ratio_text(median_ms(ones), median_ms(twos), "speed-up"),
-        f"{samples} samples; their speed-ups ranged {ratios[0]:.2f}-{ratios[-1]:.2f}x: "
-        "the host does not always give the two virtual CPUs two cores",
+        f"{samples} samples; their speed-ups ranged {ratios[0]:.2f}-{ratios[-1]:.2f}x",
     )
 
 
+class FieldCopies:
+    """Two clouds to score with the likelihood-field kernel, one per copy.
+
+    Bound by the core's loads and gathers, which the two hyper-threads of one
+    core share: two copies gain about 1.0x when the host has put both virtual
+    CPUs on one core, where :func:`busy_loop`'s copies (latency-bound, they
+    interleave) still gain 1.9x. Each cloud and the field fit in L2 together.
+    """
+
+    PARTICLES = 4000
+    CALLS = 100
+
+    def __init__(self) -> None:
+        rng = np.random.default_rng(11)
+        side, resolution = 200, 0.05
+        bearings = np.linspace(-math.pi / 2, math.pi / 2, MAX_BEAMS)
+        reach = rng.uniform(0.5, 4.0, MAX_BEAMS) / resolution
+        self.bx = np.ascontiguousarray(reach * np.cos(bearings))
+        self.by = np.ascontiguousarray(reach * np.sin(bearings))
+        self.score = rng.random((side, side), dtype=np.float32)
+        margin = float(np.ceil(reach.max())) + 1.0
+        n = self.PARTICLES
+        self.clouds = []
+        for _ in range(2):
+            px = rng.uniform(margin, side - margin, n) * resolution
+            py = rng.uniform(margin, side - margin, n) * resolution
+            self.clouds.append((px, py, rng.uniform(-math.pi, math.pi, n), np.empty(n)))
+
+    def __call__(self, k: int) -> None:
+        px, py, pt, out = self.clouds[k]
+        for _ in range(self.CALLS):
+            sensor.likelihood_field(
+                px, py, pt, px.size, self.bx, self.by, self.score, 20.0, 0.0, out
+            )
+
+
 def recognition_rows(settings: Settings) -> list[Row]:
-    """One Recogniser update of M candidate maps (bundled maps, renamed copies), 1 vs 2 threads."""
+    """One Recogniser update of M candidate maps (bundled maps, renamed copies), 1 vs 2 threads.
+
+    Besides the speed-up, each row gives how much longer the maps' own updates
+    took on 2 threads than on 1 (a core shared by the host, caches, waits for the
+    interpreter lock), and the speed-up with that taken out: what the split of
+    the maps over the threads gives.
+    """
     bundled = read_maps([REPO / "maps"])
     scans = list(read_csv_log(REPO / "scans" / "study.csv"))
     paired_steps(bundled[:1], scans, 1)
+    steps = 20_000_000
+    copies = FieldCopies()
     with ThreadPoolExecutor(2) as pool:
-        rows = [ceiling_row(pool)]
+        rows = [
+            ceiling_row(
+                pool, "a compute-only loop", f"{steps:,} steps each", lambda k: busy_loop(steps)
+            ),
+            ceiling_row(
+                pool,
+                "the likelihood-field kernel",
+                f"{FieldCopies.CALLS} x {FieldCopies.PARTICLES:,} particles x {MAX_BEAMS} beams"
+                " each",
+                copies,
+            ),
+        ]
+    rows[0] = dataclasses.replace(
+        rows[0], notes=rows[0].notes + "; blind to two hyper-threads of one core (next row)"
+    )
+    rows[1] = dataclasses.replace(
+        rows[1],
+        notes=rows[1].notes + "; about 1.0x while the host has both CPUs on one core",
+    )
     one_map_ms = None
     for count in (1, 2, 4, 8, 16, 32):
         log(f"4: recognition step, {count} maps")
         picks = [bundled[i % len(bundled)] for i in range(count)]
         grids = [dataclasses.replace(g, name=f"{g.name}-{i}") for i, g in enumerate(picks)]
-        times: dict[int, list[float]] = {1: [], 2: []}
-        cpu_two = 0.0
-        for _ in range(settings.recognition_runs):
-            one, two, cpu = paired_steps(grids, scans, settings.recognition_updates)
-            times[1] += one
-            times[2] += two
-            cpu_two += cpu
-        ms = {threads: median_ms(values) for threads, values in times.items()}
+        runs = [
+            paired_steps(grids, scans, settings.recognition_updates)
+            for _ in range(settings.recognition_runs)
+        ]
+        wall = {t: [s for run in runs for s in run.wall[t]] for t in (1, 2)}
+        busy = {t: [s for run in runs for s in run.busy[t]] for t in (1, 2)}
+        cpu_two = sum(run.cpu_two for run in runs)
+        ms = {t: median_ms(values) for t, values in wall.items()}
+        busy_ms = {t: median_ms(values) for t, values in busy.items()}
+        # The 2-thread step less half the maps' extra update time: as if they had two cores.
+        held = ms[2] - 0.5 * (busy_ms[2] - busy_ms[1])
         per_map = ms[1] / count
         one_map_ms = one_map_ms or per_map
         rows.append(
@@ -580,34 +646,48 @@ def recognition_rows(settings: Settings) -> list[Row]:
                 f"{count} map{'s' if count > 1 else ''}",
                 f"2 threads {ms[2]:.2f} ({ms[2] / count:.2f}/map)",
                 f"1 thread {per_map * count:.2f} ({per_map:.2f}/map)",
-                ratio_text(ms[1], ms[2], "speed-up"),
-                f"default AmclParams; medians of {len(times[1])} updates of study.csv, "
+                ratio_text(ms[1], ms[2], "speed-up")
+                + (
+                    "; " + ratio_text(ms[1], held, "at 1 thread's map-update time")
+                    if count > 1
+                    else " (its loops split over both threads)"
+                ),
+                f"default AmclParams; medians of {len(wall[1])} updates of study.csv, "
                 f"{settings.recognition_runs} runs, each update done on both sides in turn; "
+                f"the maps' own updates took {busy_ms[2] / busy_ms[1]:.2f}x as long on 2 threads; "
                 "1 thread per map "
                 + ratio_text(per_map, one_map_ms, "vs 1 map")
-                + f"; {cores_text(cpu_two, sum(times[2]))}",
+                + f"; {cores_text(cpu_two, sum(wall[2]))}",
             )
         )
     return rows
 
 
-def paired_steps(
-    grids: list[OccupancyGrid], scans: list[Scan], updates: int
-) -> tuple[list[float], list[float], float]:
+@dataclass
+class PairedSteps:
+    """Seconds per update and thread count (1, 2): wall time, and the sum of the maps'
+    own update times; also the CPU seconds of the 2-thread updates.
+    """
+
+    wall: dict[int, list[float]]
+    busy: dict[int, list[float]]
+    cpu_two: float
+
+
+def paired_steps(grids: list[OccupancyGrid], scans: list[Scan], updates: int) -> PairedSteps:
     """Seconds of each update of ``grids`` on 1 thread and on 2, taken in turn.
 
     Two recognisers take the same scans, so they update together. Each update
     is timed on both sides within milliseconds, and the side that goes first
     alternates: the host's slow spells, which last a fraction of a second,
     then hit both sides alike. The first update (it builds the filters) is not
-    timed. Also returns the process CPU time of the timed 2-thread updates.
+    timed.
     """
     sides = {
         threads: Recogniser(grids, RunParams(threads=threads, belief=BeliefParams(stop=False)))
         for threads in (1, 2)
     }
-    times: dict[int, list[float]] = {1: [], 2: []}
-    cpu_two = 0.0
+    result = PairedSteps({1: [], 2: []}, {1: [], 2: []}, 0.0)
     try:
         seen = 0
         for scan in scans:
@@ -624,15 +704,16 @@ def paired_steps(
                 continue
             seen += 1
             if seen > 1:
-                times[1].append(took[1])
-                times[2].append(took[2])
-                cpu_two += cpu
-            if len(times[1]) >= updates:
+                for threads, side in sides.items():
+                    result.wall[threads].append(took[threads])
+                    result.busy[threads].append(sum(f.update_seconds for f in side.filters))
+                result.cpu_two += cpu
+            if len(result.wall[1]) >= updates:
                 break
     finally:
         for recogniser in sides.values():
             recogniser.close()
-    return times[1], times[2], cpu_two
+    return result
 
 
 # --- 5: whole process --------------------------------------------------------------------------

@@ -349,8 +349,9 @@ def kernel_rows(settings: Settings, building: Building) -> list[Row]:
             py = rng.uniform(margin, side - margin, n) * resolution
             pt = rng.uniform(-math.pi, math.pi, n)
             out = np.empty(n)
+            cells = sensor.padded_cells(score, 0.0)
 
-            def task(lo, hi, score=score, px=px, py=py, pt=pt, out=out):
+            def task(lo, hi, cells=cells, side=side, px=px, py=py, pt=pt, out=out):
                 sensor.likelihood_field(
                     px[lo:hi],
                     py[lo:hi],
@@ -358,9 +359,10 @@ def kernel_rows(settings: Settings, building: Building) -> list[Row]:
                     hi - lo,
                     bx,
                     by,
-                    score,
+                    cells,
+                    side,
+                    side,
                     1.0 / resolution,
-                    0.0,
                     out[lo:hi],
                 )
 
@@ -571,7 +573,8 @@ class FieldCopies:
         reach = rng.uniform(0.5, 4.0, MAX_BEAMS) / resolution
         self.bx = np.ascontiguousarray(reach * np.cos(bearings))
         self.by = np.ascontiguousarray(reach * np.sin(bearings))
-        self.score = rng.random((side, side), dtype=np.float32)
+        self.side = side
+        self.cells = sensor.padded_cells(rng.random((side, side), dtype=np.float32), 0.0)
         margin = float(np.ceil(reach.max())) + 1.0
         n = self.PARTICLES
         self.clouds = []
@@ -582,9 +585,10 @@ class FieldCopies:
 
     def __call__(self, k: int) -> None:
         px, py, pt, out = self.clouds[k]
+        side = self.side
         for _ in range(self.CALLS):
             sensor.likelihood_field(
-                px, py, pt, px.size, self.bx, self.by, self.score, 20.0, 0.0, out
+                px, py, pt, px.size, self.bx, self.by, self.cells, side, side, 20.0, out
             )
 
 

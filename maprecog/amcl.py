@@ -240,7 +240,7 @@ class MapFilter:
     def _build_model_tables(self) -> None:
         p = self.params
         grid = self.grid
-        self.score_tables = None  # likelihood_field: (pz^3, log pz) per cell, for one read
+        self.score_cells = None  # likelihood_field: (pz^3, log pz) per cell, for one read
         self.range_table = None
         blocking = (grid.cells != 0).astype(np.uint8)
         self.block = field.cell_distances(blocking)
@@ -262,9 +262,11 @@ class MapFilter:
         )
         if mode == 0:
             log_score = sensor.score_table(dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1)
-            self.score_tables = np.ascontiguousarray(np.stack((score, log_score), -1))
-            self.off_map_log_score = float(
+            off_map_log_score = float(
                 sensor.score_table(far, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1)[0, 0]
+            )
+            self.score_cells = sensor.padded_cells(
+                np.stack((score, log_score), -1), (self.off_map_score, off_map_log_score)
             )
         else:
             self.score = score
@@ -385,7 +387,7 @@ class MapFilter:
         if not steered:
             log_g = self.loglik
         else:
-            if self.score_tables is None:
+            if self.score_cells is None:
                 # likelihood_field filled self.steer while scoring; the _prob model's
                 # own likelihood is already a sum of log pz (over the beams it keeps).
                 self.steer[:n] = self.loglik[:n]
@@ -451,10 +453,10 @@ class MapFilter:
                     b - a,
                     bx,
                     by,
-                    self.score_tables,
+                    self.score_cells,
+                    self.grid.width,
+                    self.grid.height,
                     inv,
-                    self.off_map_score,
-                    self.off_map_log_score,
                     self.loglik[a:b],
                     self.steer[a:b],
                     self.c[a:b],

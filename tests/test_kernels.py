@@ -38,7 +38,8 @@ def test_likelihood_field_matches_reference():
     bx, by = rng.uniform(-1, 1, 25), rng.uniform(-1, 1, 25)
     out = np.empty(n)
     res = 0.05
-    sensor.likelihood_field(px, py, pt, n, bx / res, by / res, score, 1 / res, 1e-3, out)
+    cells = sensor.padded_cells(score, 1e-3)
+    sensor.likelihood_field(px, py, pt, n, bx / res, by / res, cells, 40, 30, 1 / res, out)
     want = naive.likelihood_field(px, py, pt, bx, by, score.astype(np.float64), res, 1e-3)
     np.testing.assert_allclose(out, want, rtol=1e-5)
 
@@ -52,10 +53,8 @@ def test_steered_likelihood_field_gives_both_terms_in_one_pass():
     pt = rng.uniform(-np.pi, np.pi, n)
     bx, by = rng.uniform(-1, 1, 25) / 0.05, rng.uniform(-1, 1, 25) / 0.05
     out, steer, pc, ps = (np.empty(n) for _ in range(4))
-    tables = np.ascontiguousarray(np.stack((cube, logs), -1))
-    sensor.likelihood_field_steered(
-        px, py, pt, n, bx, by, tables, 20.0, 1e-3, -7.0, out, steer, pc, ps
-    )
+    cells = sensor.padded_cells(np.stack((cube, logs), -1), (1e-3, -7.0))
+    sensor.likelihood_field_steered(px, py, pt, n, bx, by, cells, 40, 30, 20.0, out, steer, pc, ps)
     assert pc.tolist() == np.cos(pt).tolist() and ps.tolist() == np.sin(pt).tolist()
     want_out = naive.likelihood_field(px, py, pt, bx * 0.05, by * 0.05, cube, 0.05, 1e-3)
     want_steer = naive.field_log_sum(px, py, pt, bx * 0.05, by * 0.05, logs, 0.05, -7.0)
@@ -514,7 +513,10 @@ def test_sensor_models_give_finite_scores_anywhere(px, py, pt, ranges):
     dist = field.distance_field(blocking, 0.05, 2.0)
     score = sensor.score_table(dist, 0.95, 0.05, 0.2, 100.0, 0)
     bx, by = obs * np.cos(bearings) / 0.05, obs * np.sin(bearings) / 0.05
-    sensor.likelihood_field(px, py, pt, 16, bx, by, score, 20.0, 1e-9, out)
+    h, w = score.shape
+    sensor.likelihood_field(
+        px, py, pt, 16, bx, by, sensor.padded_cells(score, 1e-9), w, h, 20.0, out
+    )
     assert np.all(np.isfinite(out))
 
 

@@ -36,76 +36,108 @@ def score_table(dist, z_hit, z_rand, sigma_hit, range_max, mode):
     return out
 
 
-@njit(cache=True, nogil=True, fastmath=True)
-def likelihood_field(px, py, pt, n, bx, by, score, inv_resolution, off_map_score, out):
-    """nav2 likelihood_field: p = 1 + sum over beams of pz^3, pz read from ``score``.
+def padded_cells(table: np.ndarray, off_map) -> np.ndarray:
+    """``table`` (h, w) or (h, w, k) as a list of cells, row by row, and one cell more
+    holding ``off_map``: the cell that an endpoint off the map reads (see
+    :func:`endpoint_cells`), so scoring a beam needs no branch.
+    """
+    h, w = table.shape[:2]
+    rest = table.shape[2:]
+    extra = np.asarray(off_map, dtype=table.dtype).reshape((1, *rest))
+    return np.ascontiguousarray(np.concatenate((table.reshape((h * w, *rest)), extra)))
+
+
+@njit(cache=True, nogil=True)
+def endpoint_cells(x0, y0, c, s, bx, by, width, height, out):
+    """``out[i]``: the cell of beam i's endpoint seen from (x0, y0) (cells) with heading
+    cos ``c``, sin ``s``, as ``row * width + column``; ``width * height`` off the map.
+
+    No branch and no memory read but the beams', so the loop runs on vector lanes
+    (AVX2 without gathers); the scoring loop that reads the cells then keeps
+    many independent reads in flight, which a large map's cache misses need.
+    """
+    wf = float(width)
+    hf = float(height)
+    w32 = np.int32(width)
+    off = np.int32(width * height)
+    for i in range(bx.shape[0]):
+        fx = x0 + c * bx[i] - s * by[i]
+        fy = y0 + s * bx[i] + c * by[i]
+        inside = (fx >= 0.0) & (fy >= 0.0) & (fx < wf) & (fy < hf)
+        out[i] = np.int32(fy) * w32 + np.int32(fx) if inside else off
+
+
+@njit(cache=True, nogil=True)
+def likelihood_field(px, py, pt, n, bx, by, cells, width, height, inv_resolution, out):
+    """nav2 likelihood_field: p = 1 + sum over beams of pz^3, pz read from ``cells``.
 
     ``bx, by``: endpoints of the valid beams in the base frame, in cells.
-    Endpoints off the map score ``off_map_score`` (the value at max distance).
+    ``cells``: the pz^3 table from :func:`padded_cells` (off the map: the value
+    at max distance). The beams are summed in four interleaved partial sums in
+    a fixed order, so a result does not depend on the machine's vector width.
     """
-    h, w = score.shape
     m = bx.shape[0]
+    index = np.empty(m, dtype=np.int32)
     for j in range(n):
         c = math.cos(pt[j])
         s = math.sin(pt[j])
-        x0 = px[j] * inv_resolution
-        y0 = py[j] * inv_resolution
-        p = 1.0
-        for i in range(m):
-            fx = x0 + c * bx[i] - s * by[i]
-            fy = y0 + s * bx[i] + c * by[i]
-            if fx >= 0.0 and fy >= 0.0 and fx < w and fy < h:
-                p += score[int(fy), int(fx)]
-            else:
-                p += off_map_score
-        out[j] = math.log(p)
+        endpoint_cells(
+            px[j] * inv_resolution, py[j] * inv_resolution, c, s, bx, by, width, height, index
+        )
+        p0 = p1 = p2 = p3 = 0.0
+        i = 0
+        while i + 4 <= m:
+            p0 += cells[index[i]]
+            p1 += cells[index[i + 1]]
+            p2 += cells[index[i + 2]]
+            p3 += cells[index[i + 3]]
+            i += 4
+        while i < m:
+            p0 += cells[index[i]]
+            i += 1
+        out[j] = math.log(1.0 + ((p0 + p1) + (p2 + p3)))
 
 
-@njit(cache=True, nogil=True, fastmath=True)
+@njit(cache=True, nogil=True)
 def likelihood_field_steered(
-    px,
-    py,
-    pt,
-    n,
-    bx,
-    by,
-    tables,
-    inv_resolution,
-    off_map_score,
-    off_map_log_score,
-    out,
-    steer,
-    pc,
-    ps,
+    px, py, pt, n, bx, by, cells, width, height, inv_resolution, out, steer, pc, ps
 ):
     """:func:`likelihood_field`, in ``steer`` the sum of log pz over the beams, and in
     ``pc``, ``ps`` each particle's cos and sin of yaw (the pose statistics reuse them).
 
     The sum is a cheap stand-in for the beam model's log-likelihood that steers
-    the map-evidence draws (``MapFilter._beam_evidence``). ``tables[r, c]``
-    holds (pz^3, log pz) side by side, so both terms of a beam come from one
-    memory access.
+    the map-evidence draws (``MapFilter._beam_evidence``). ``cells[k]`` holds
+    (pz^3, log pz) side by side (:func:`padded_cells` of both tables), so both
+    terms of a beam come from one memory access.
     """
-    h, w, _ = tables.shape
     m = bx.shape[0]
+    index = np.empty(m, dtype=np.int32)
     for j in range(n):
         c = math.cos(pt[j])
         s = math.sin(pt[j])
-        x0 = px[j] * inv_resolution
-        y0 = py[j] * inv_resolution
-        p = 1.0
-        total = 0.0
-        for i in range(m):
-            fx = x0 + c * bx[i] - s * by[i]
-            fy = y0 + s * bx[i] + c * by[i]
-            if fx >= 0.0 and fy >= 0.0 and fx < w and fy < h:
-                p += tables[int(fy), int(fx), 0]
-                total += tables[int(fy), int(fx), 1]
-            else:
-                p += off_map_score
-                total += off_map_log_score
-        out[j] = math.log(p)
-        steer[j] = total
+        endpoint_cells(
+            px[j] * inv_resolution, py[j] * inv_resolution, c, s, bx, by, width, height, index
+        )
+        p0 = p1 = p2 = p3 = 0.0
+        t0 = t1 = t2 = t3 = 0.0
+        i = 0
+        while i + 4 <= m:
+            a, b, d, e = index[i], index[i + 1], index[i + 2], index[i + 3]
+            p0 += cells[a, 0]
+            t0 += cells[a, 1]
+            p1 += cells[b, 0]
+            t1 += cells[b, 1]
+            p2 += cells[d, 0]
+            t2 += cells[d, 1]
+            p3 += cells[e, 0]
+            t3 += cells[e, 1]
+            i += 4
+        while i < m:
+            p0 += cells[index[i], 0]
+            t0 += cells[index[i], 1]
+            i += 1
+        out[j] = math.log(1.0 + ((p0 + p1) + (p2 + p3)))
+        steer[j] = (t0 + t1) + (t2 + t3)
         pc[j] = c
         ps[j] = s
 

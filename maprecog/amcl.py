@@ -250,6 +250,13 @@ class MapFilter:
         if p.laser_model_type == "beam":
             self._build_range_table()
             return
+        cells = grid.width * grid.height
+        if p.laser_model_type == "likelihood_field" and cells >= np.iinfo(np.int32).max:
+            raise MapError(
+                f"the map has {grid.width} x {grid.height} cells; the likelihood_field model "
+                "takes fewer than 2^31 (its cell indices are 32-bit)",
+                path=grid.source,
+            )
         dist = field.distance_field(
             grid.occupied_mask, grid.resolution, p.laser_likelihood_max_dist
         )

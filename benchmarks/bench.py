@@ -564,9 +564,10 @@ class FieldCopies:
     """
 
     PARTICLES = 4000
-    CALLS = 100
 
-    def __init__(self) -> None:
+    def __init__(self, calls: int = 100) -> None:
+        """``calls``: kernel calls per copy (100: about 40-80 ms here)."""
+        self.calls = calls
         rng = np.random.default_rng(11)
         side, resolution = 200, 0.05
         bearings = np.linspace(-math.pi / 2, math.pi / 2, MAX_BEAMS)
@@ -586,7 +587,7 @@ class FieldCopies:
     def __call__(self, k: int) -> None:
         px, py, pt, out = self.clouds[k]
         side = self.side
-        for _ in range(self.CALLS):
+        for _ in range(self.calls):
             sensor.likelihood_field(
                 px, py, pt, px.size, self.bx, self.by, self.cells, side, side, 20.0, out
             )
@@ -613,8 +614,7 @@ def recognition_rows(settings: Settings) -> list[Row]:
             ceiling_row(
                 pool,
                 "the likelihood-field kernel",
-                f"{FieldCopies.CALLS} x {FieldCopies.PARTICLES:,} particles x {MAX_BEAMS} beams"
-                " each",
+                f"{copies.calls} x {FieldCopies.PARTICLES:,} particles x {MAX_BEAMS} beams each",
                 copies,
             ),
         ]

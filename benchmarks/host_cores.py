@@ -8,6 +8,8 @@ hyper-threads of one core share). One line per window:
 
     python benchmarks/host_cores.py [--seconds 150]
 
+It needs the bench extra (``make bench`` installs it), as ``bench.py`` does.
+
 A window whose kernel copies gain about 1.0x ran on one physical core, whatever
 the arithmetic loop says.
 """
@@ -16,56 +18,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import statistics
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-import numpy as np
-from numba import njit
+from bench import FieldCopies, busy_loop
 
 from maprecog.config import BeliefParams, RunParams
 from maprecog.io.csvlog import read_csv_log
 from maprecog.io.mapserver import read_maps
-from maprecog.kernels import sensor
 from maprecog.recognise import Recogniser
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-@njit(nogil=True, cache=True)
-def arithmetic_loop(steps: int) -> float:
-    x = 1.0
-    for i in range(steps):
-        x = x * 1.0000001 + 1e-9 * (i & 7)
-    return x
-
-
-def field_copies(calls: int = 4):
-    """``copy(k)``: the likelihood-field kernel on cloud k (k = 0, 1), ``calls`` times."""
-    rng = np.random.default_rng(7)
-    side, resolution, particles = 200, 0.05, 20_000
-    bearings = np.linspace(-math.pi / 2, math.pi / 2, 60)
-    reach = rng.uniform(0.5, 4.0, 60) / resolution
-    bx = np.ascontiguousarray(reach * np.cos(bearings))
-    by = np.ascontiguousarray(reach * np.sin(bearings))
-    cells = sensor.padded_cells(rng.random((side, side), dtype=np.float32), 0.0)
-    margin = float(np.ceil(reach.max())) + 1.0
-    clouds = []
-    for _ in range(2):
-        px = rng.uniform(margin, side - margin, particles) * resolution
-        py = rng.uniform(margin, side - margin, particles) * resolution
-        clouds.append((px, py, rng.uniform(-math.pi, math.pi, particles), np.empty(particles)))
-
-    def copy(k: int) -> None:
-        px, py, pt, out = clouds[k]
-        for _ in range(calls):
-            sensor.likelihood_field(
-                px, py, pt, particles, bx, by, cells, side, side, 1 / resolution, out
-            )
-
-    return copy
 
 
 def two_copies_speed_up(pool: ThreadPoolExecutor, copy) -> float:
@@ -87,9 +52,9 @@ def main() -> None:
     grids = [dataclasses.replace(bundled[i % len(bundled)], name=f"map-{i}") for i in range(8)]
     scans = list(read_csv_log(REPO / "scans" / "study.csv"))
     params = {t: RunParams(threads=t, belief=BeliefParams(stop=False)) for t in (1, 2)}
-    copy = field_copies()
+    copy = FieldCopies(calls=20)
     pool = ThreadPoolExecutor(2)
-    arithmetic_loop(10)
+    busy_loop(10)
     copy(0)
     print("| time | 8 maps, 2 threads vs 1 | arithmetic loop copies | likelihood-field copies |")
     print("| --- | ---: | ---: | ---: |")
@@ -112,7 +77,7 @@ def main() -> None:
                 wall[1].append(took[1])
                 wall[2].append(took[2])
             if updates % 8 == 0:
-                loops.append(two_copies_speed_up(pool, lambda k: arithmetic_loop(3_000_000)))
+                loops.append(two_copies_speed_up(pool, lambda k: busy_loop(3_000_000)))
                 fields.append(two_copies_speed_up(pool, copy))
         for side in sides.values():
             side.close()

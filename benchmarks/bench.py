@@ -525,32 +525,37 @@ def busy_loop(steps: int) -> float:
     return x
 
 
-def ceiling_row(pool: ThreadPoolExecutor, name: str, case: str, copy, samples: int = 15) -> Row:
+def time_two_copies(pool: ThreadPoolExecutor, copy) -> tuple[float, float]:
+    """Seconds of ``copy(0)`` then ``copy(1)`` on one thread, and of both on 2 threads."""
+    start = time.perf_counter()
+    copy(0)
+    copy(1)
+    one = time.perf_counter() - start
+    start = time.perf_counter()
+    for future in [pool.submit(copy, k) for k in range(2)]:
+        future.result()
+    return one, time.perf_counter() - start
+
+
+def ceiling_row(
+    pool: ThreadPoolExecutor, name: str, case: str, copy, remark: str, samples: int = 15
+) -> Row:
     """Two copies of ``copy(k)`` (k = 0, 1) on 2 threads against one after the other.
 
     2.0 on two free cores, less while the host runs its two virtual CPUs on
     less than two whole cores.
     """
     copy(0)  # compile, warm
-    ones, twos = [], []
-    for _ in range(samples):
-        start = time.perf_counter()
-        copy(0)
-        copy(1)
-        ones.append(time.perf_counter() - start)
-        start = time.perf_counter()
-        for future in [pool.submit(copy, k) for k in range(2)]:
-            future.result()
-        twos.append(time.perf_counter() - start)
+    ones, twos = zip(*(time_two_copies(pool, copy) for _ in range(samples)), strict=True)
     ratios = sorted(one / two for one, two in zip(ones, twos, strict=True))
     return Row(
         4,
         f"host ceiling: 2 copies of {name} (ms)",
         case,
-        f"2 threads {median_ms(twos):.1f}",
-        f"1 thread {median_ms(ones):.1f}",
-        ratio_text(median_ms(ones), median_ms(twos), "speed-up"),
-        f"{samples} samples; their speed-ups ranged {ratios[0]:.2f}-{ratios[-1]:.2f}x",
+        f"2 threads {median_ms(list(twos)):.1f}",
+        f"1 thread {median_ms(list(ones)):.1f}",
+        ratio_text(median_ms(list(ones)), median_ms(list(twos)), "speed-up"),
+        f"{samples} samples; their speed-ups ranged {ratios[0]:.2f}-{ratios[-1]:.2f}x; {remark}",
     )
 
 
@@ -609,22 +614,20 @@ def recognition_rows(settings: Settings) -> list[Row]:
     with ThreadPoolExecutor(2) as pool:
         rows = [
             ceiling_row(
-                pool, "a compute-only loop", f"{steps:,} steps each", lambda k: busy_loop(steps)
+                pool,
+                "a compute-only loop",
+                f"{steps:,} steps each",
+                lambda k: busy_loop(steps),
+                "blind to two hyper-threads of one core (next row)",
             ),
             ceiling_row(
                 pool,
                 "the likelihood-field kernel",
                 f"{copies.calls} x {FieldCopies.PARTICLES:,} particles x {MAX_BEAMS} beams each",
                 copies,
+                "about 1.0x while the host has both CPUs on one core",
             ),
         ]
-    rows[0] = dataclasses.replace(
-        rows[0], notes=rows[0].notes + "; blind to two hyper-threads of one core (next row)"
-    )
-    rows[1] = dataclasses.replace(
-        rows[1],
-        notes=rows[1].notes + "; about 1.0x while the host has both CPUs on one core",
-    )
     one_map_ms = None
     for count in (1, 2, 4, 8, 16, 32):
         log(f"4: recognition step, {count} maps")

@@ -23,7 +23,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from bench import FieldCopies, busy_loop
+from bench import FieldCopies, busy_loop, time_two_copies
 
 from maprecog.config import BeliefParams, RunParams
 from maprecog.io.csvlog import read_csv_log
@@ -34,14 +34,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def two_copies_speed_up(pool: ThreadPoolExecutor, copy) -> float:
-    start = time.perf_counter()
-    copy(0)
-    copy(1)
-    one = time.perf_counter() - start
-    start = time.perf_counter()
-    for future in [pool.submit(copy, k) for k in range(2)]:
-        future.result()
-    return one / (time.perf_counter() - start)
+    one, two = time_two_copies(pool, copy)
+    return one / two
 
 
 def main() -> None:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from maprecog.amcl import BeamSelection, FilterStep, LaserFrame, MapFilter, model_range_limits
+from maprecog.amcl import BeamSelection, FilterStep, LaserFrame, MapFilter
 from maprecog.belief import BeliefTracker, covariance_norm, invalid_fraction, log_likelihood
 from maprecog.config import RunParams
 from maprecog.errors import MaprecogError, ScanLogError
@@ -143,7 +143,7 @@ class Recogniser:
             amcl = self.params.amcl.replace(laser_pose=tuple(scan.geometry.laser_pose))
             self.params = dataclasses.replace(self.params, amcl=amcl)
         self.beams = BeamSelection.of(scan.geometry, self.params.amcl)
-        _, range_max = model_range_limits(self.params.amcl, scan.geometry)
+        range_max = self.beams.range_max
         seeds = [map_seed(self.params.seed, name) for name in self.names]
         self.filters = list(
             self.pool.map(

@@ -9,6 +9,7 @@ no-return handling, endpoints in the base frame).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from concurrent.futures import Executor
@@ -34,10 +35,32 @@ EVIDENCE_SAMPLES = 256
 RANGE_TABLE_BLOCK = 4
 RANGE_TABLE_BINS = 180
 RANGE_TABLE_LIMIT = 1 << 30
+KLD_BITSET_LIMIT = 1 << 26  # bytes: 64 MiB of bits covers 3.7 km^2 of map
 
 
 def _next_power_of_two(n: int) -> int:
     return 1 << max(1, math.ceil(math.log2(max(n, 2))))
+
+
+@functools.lru_cache(maxsize=8)
+def _bit_reversal(size: int) -> np.ndarray:
+    """The resampler's draw order for ``size`` positions, shared read-only by all filters."""
+    table = resample.bit_reversal_permutation(size)
+    table.flags.writeable = False
+    return table
+
+
+def _kld_bin_squares(grid: OccupancyGrid) -> tuple[int, int]:
+    """The 0.5 m squares covering the map whose KLD bins the resampler counts in a bit set.
+
+    (0, 0), so that every bin is hashed, for a map whose bit set would exceed
+    KLD_BITSET_LIMIT bytes.
+    """
+    bins_x = int(grid.width * grid.resolution / resample.BIN_XY) + 1
+    bins_y = int(grid.height * grid.resolution / resample.BIN_XY) + 1
+    if bins_x * bins_y * resample.YAW_BINS / 8 > KLD_BITSET_LIMIT:
+        return 0, 0
+    return bins_x, bins_y
 
 
 def model_range_limits(params: AmclParams, geometry: ScanGeometry) -> tuple[float, float]:
@@ -211,7 +234,12 @@ class MapFilter:
         self.loglik = np.empty(start)
         self.steer = np.empty(start)
         self.proposal = np.empty(start)
-        self.positions = np.empty(_next_power_of_two(cap), dtype=np.int64)
+        self.sources = np.empty(_next_power_of_two(cap), dtype=np.int64)
+        self.bit_reversal = _bit_reversal(self.sources.size)
+        self.bins_x, self.bins_y = _kld_bin_squares(grid)
+        words = (self.bins_x * self.bins_y * resample.YAW_BINS + 63) // 64
+        self.occupied_bins = np.zeros(words, dtype=np.uint64)
+        self.touched_bins = np.empty(cap, dtype=np.int64)
         table = _next_power_of_two(2 * cap + 1)
         self.keys = np.empty(table, dtype=np.int64)
         self.parent = np.empty(table, dtype=np.int64)
@@ -550,8 +578,13 @@ class MapFilter:
             self._nt,
             self._nc,
             self._ns,
-            self.positions,
+            self.sources,
+            self.bit_reversal,
             self.keys,
+            self.occupied_bins,
+            self.bins_x,
+            self.bins_y,
+            self.touched_bins,
             p.min_particles,
             self.capacity,
             p.pf_err,

@@ -171,15 +171,13 @@ def test_kld_bound_matches_fox_formula_and_clamps():
     assert resample.kld_limit(10**6, 0.05, 2.326, 500, 5000) == 5000
 
 
-def _resample(w, min_n, max_n, seed=1, random_prob=0.0, headings=None):
-    """Indices of the drawn particles (x is the index); ``headings`` gets (t, cos, sin)."""
+def _kld_draw(px, py, pt, w, min_n, max_n, bin_squares, seed=1, random_prob=0.0, pf_err=0.05):
+    """kld_resample's draws (x, y, yaw, cos, sin) in draw order; its bit set must end zeroed."""
     n = w.size
-    px, py = np.arange(n, dtype=float), np.zeros(n)
-    pt = np.random.default_rng(seed).uniform(-np.pi, np.pi, n)
-    ox, oy, ot, oc, os_ = (np.empty(max_n) for _ in range(5))
-    positions = np.empty(1 << math.ceil(math.log2(max(max_n, 2))), dtype=np.int64)
-    keys = np.empty(1 << math.ceil(math.log2(2 * max_n + 1)), dtype=np.int64)
-    free = np.arange(4, dtype=np.int64)
+    out = [np.empty(max_n) for _ in range(5)]
+    m = 1 << math.ceil(math.log2(max(max_n, 2)))
+    bins_x, bins_y = bin_squares
+    occupied = np.zeros((bins_x * bins_y * resample.YAW_BINS + 63) // 64, dtype=np.uint64)
     count = resample.kld_resample(
         px,
         py,
@@ -188,26 +186,77 @@ def _resample(w, min_n, max_n, seed=1, random_prob=0.0, headings=None):
         np.sin(pt),
         w,
         n,
-        ox,
-        oy,
-        ot,
-        oc,
-        os_,
-        positions,
-        keys,
+        *out,
+        np.empty(m, dtype=np.int64),
+        resample.bit_reversal_permutation(m),
+        np.empty(1 << math.ceil(math.log2(2 * max_n + 1)), dtype=np.int64),
+        occupied,
+        bins_x,
+        bins_y,
+        np.empty(max_n, dtype=np.int64),
         min_n,
         max_n,
-        0.05,
+        pf_err,
         2.326,
         random_prob,
-        free,
+        np.arange(4, dtype=np.int64),
         2,
         0.05,
         _state(seed),
     )
+    assert not occupied.any()
+    return [a[:count] for a in out]
+
+
+def _resample(w, min_n, max_n, seed=1, random_prob=0.0, headings=None):
+    """Indices of the drawn particles (x is the index); ``headings`` gets (t, cos, sin)."""
+    n = w.size
+    px, py = np.arange(n, dtype=float), np.zeros(n)
+    pt = np.random.default_rng(seed).uniform(-np.pi, np.pi, n)
+    ox, _, ot, oc, os_ = _kld_draw(px, py, pt, w, min_n, max_n, (0, 0), seed, random_prob)
     if headings is not None:
-        headings.extend((ot[:count], oc[:count], os_[:count]))
-    return ox[:count].astype(int)
+        headings.extend((ot, oc, os_))
+    return ox.astype(int)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.integers(1, 400),
+    st.integers(1, 100),
+    st.integers(0, 300),
+    st.floats(0.2, 4.0),
+    st.sampled_from([0.02, 0.5]),
+    st.tuples(st.integers(0, 6), st.integers(0, 6)),
+    st.integers(0, 2**32),
+)
+def test_kld_stops_where_the_bins_of_its_draws_say(n, min_n, extra, spread, pf_err, squares, seed):
+    """Bins counted in the bit set (on the map's squares) or hashed (off them) give one count.
+
+    Poses straddle the map's corner, so both ways of counting bins are taken;
+    at pf_err 0.5 the bound is a few times the bin count, so any miscounted
+    bin moves the stop.
+    """
+    gen = np.random.default_rng(seed)
+    px, py = gen.uniform(-spread / 2, spread, n), gen.uniform(-spread / 2, spread, n)
+    pt = gen.uniform(-spread, spread, n)
+    w = gen.uniform(0.0, 1.0, n) + 1e-3
+    max_n = min_n + extra
+    got = _kld_draw(px, py, pt, w, min_n, max_n, squares, seed, pf_err=pf_err)
+    hashed = _kld_draw(px, py, pt, w, min_n, max_n, (0, 0), seed, pf_err=pf_err)
+    for a, b in zip(got, hashed, strict=True):
+        assert a.tolist() == b.tolist()
+    x, y, yaw = got[0], got[1], got[2]
+    bins, want = set(), max_n
+    for k in range(x.size):
+        yaw_bin = math.floor((yaw[k] + math.pi) / math.radians(10.0)) % 36
+        bins.add((math.floor(x[k] / 0.5), math.floor(y[k] / 0.5), yaw_bin))
+        bound = min_n
+        if len(bins) > 1:
+            bound = min(max(math.ceil(naive.kld_bound(len(bins), pf_err, 2.326)), min_n), max_n)
+        if k + 1 > bound:
+            want = k + 1
+            break
+    assert x.size == want
 
 
 def test_resampling_carries_each_particles_cos_and_sin_of_yaw():
@@ -237,6 +286,8 @@ def test_bit_reversed_counter_steps_through_the_van_der_corput_order():
             r = resample.next_bit_reversed(r, bits)
             want = int(format(k % 2**bits, f"0{bits}b")[::-1], 2) if bits else 0
             assert r == want
+        table = resample.bit_reversal_permutation(2**bits)
+        assert table[table].tolist() == list(range(2**bits))  # its own inverse
 
 
 def test_kld_stops_early_on_a_concentrated_cloud():

@@ -6,8 +6,9 @@ linear search per draw (O(N^2)). Here draws are low-variance (systematic) and
 taken in van der Corput (bit-reversed) order of the systematic positions, so
 every prefix of the draw sequence is itself nearly evenly spread over the
 weights and KLD can stop at any count; the index of every systematic position
-comes from one merge pass over the cumulative weights. Bins are counted in an
-open-addressing hash table.
+comes from one merge pass over the cumulative weights, stored in draw order.
+Bins on the map are counted in a bit set over the map's bins, the rare ones
+off it in an open-addressing hash table.
 """
 
 from __future__ import annotations
@@ -88,6 +89,22 @@ def next_bit_reversed(r, bits):
     return r | top
 
 
+@njit(cache=True, nogil=True)
+def bit_reversal_permutation(m):
+    """int32 table of k with its log2(m) low bits reversed, for k in [0, m): van der Corput order.
+
+    The table is its own inverse, so it maps a draw's rank to its systematic
+    position and a position to its rank.
+    """
+    bits = int(math.log2(m))
+    table = np.empty(m, dtype=np.int32)
+    r = 0
+    for k in range(m):
+        table[k] = r
+        r = next_bit_reversed(r, bits)
+    return table
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def kld_resample(
     px,
@@ -102,8 +119,13 @@ def kld_resample(
     out_t,
     out_c,
     out_s,
-    positions,
+    sources,
+    bit_reversal,
     keys,
+    occupied,
+    bins_x,
+    bins_y,
+    touched,
     min_n,
     max_n,
     pf_err,
@@ -118,13 +140,19 @@ def kld_resample(
 
     ``pc``, ``ps`` (and ``out_c``, ``out_s``) are the cos and sin of each yaw,
     carried along so the pose statistics need not compute them again.
-    ``positions`` int64 (2^b >= max_n) and ``keys`` int64 (power of two, > 2 max_n)
-    are scratch buffers. Each draw is, with probability ``random_prob`` (AMCL's
-    recovery), a uniform pose on a free cell, else the particle at the next
-    systematic position. Drawing stops once the count exceeds the KLD bound.
+    Scratch: ``sources`` int64 and ``bit_reversal`` (bit_reversal_permutation)
+    of a power-of-two size m >= max_n; ``keys`` int64 (power of two, > 2 max_n);
+    ``touched`` int64 of max_n. Bins inside the map's bins_x by bins_y squares
+    are counted in the bit set ``occupied`` (uint64 words, one bit per bin in
+    the order (x, y, yaw), all zero, and left zero): for a building a few
+    kilobytes that stay in cache, where a hash table sized for max_n bins
+    does not. Bins outside those squares go to the hash table ``keys``.
+    Each draw is, with probability ``random_prob`` (AMCL's recovery), a uniform
+    pose on a free cell, else the particle at the next systematic position.
+    Drawing stops once the count exceeds the KLD bound.
     """
-    m = positions.shape[0]
-    bits = int(math.log2(m))
+    m = sources.shape[0]
+    inv_m = 1.0 / m  # exact: m is a power of two
     offset = uniform(state)
     total = 0.0
     for j in range(n):
@@ -132,42 +160,60 @@ def kld_resample(
     cumulative = w[0] / total
     i = 0
     for p in range(m):
-        u = (p + offset) / m
+        u = (p + offset) * inv_m
         while u > cumulative and i < n - 1:
             i += 1
             cumulative += w[i] / total
-        positions[p] = i
-    keys[:] = _EMPTY
+        sources[bit_reversal[p]] = i  # in draw order: the k-th draw takes sources[k]
+    keys_cleared = False
     shift = table_shift(keys.shape[0])
     bins = 0
     count = 0
     limit = kld_limit(0, pf_err, z, min_n, max_n)
-    position = 0  # count with its low ``bits`` bits reversed
     while count < max_n:
         if random_prob > 0.0 and uniform(state) < random_prob:
             cell = free_cells[int(uniform(state) * free_cells.shape[0])]
-            out_x[count] = (cell % width + uniform(state)) * resolution
-            out_y[count] = (cell // width + uniform(state)) * resolution
-            out_t[count] = (2.0 * uniform(state) - 1.0) * math.pi
-            out_c[count] = math.cos(out_t[count])
-            out_s[count] = math.sin(out_t[count])
+            x = (cell % width + uniform(state)) * resolution
+            y = (cell // width + uniform(state)) * resolution
+            yaw = (2.0 * uniform(state) - 1.0) * math.pi
+            cos_yaw, sin_yaw = math.cos(yaw), math.sin(yaw)
         else:
-            src = positions[position]
-            out_x[count] = px[src]
-            out_y[count] = py[src]
-            out_t[count] = pt[src]
-            out_c[count] = pc[src]
-            out_s[count] = ps[src]
-        key = bin_key(out_x[count], out_y[count], out_t[count])
-        slot = table_slot(keys, key, shift)
-        if keys[slot] == _EMPTY:
-            keys[slot] = key
-            bins += 1
-            limit = kld_limit(bins, pf_err, z, min_n, max_n)
+            src = sources[count]
+            x, y, yaw, cos_yaw, sin_yaw = px[src], py[src], pt[src], pc[src], ps[src]
+        out_x[count] = x
+        out_y[count] = y
+        out_t[count] = yaw
+        out_c[count] = cos_yaw
+        out_s[count] = sin_yaw
+        bx = int(math.floor(x / BIN_XY))
+        by = int(math.floor(y / BIN_XY))
+        if 0 <= bx < bins_x and 0 <= by < bins_y:
+            bt = int(math.floor((yaw + math.pi) / BIN_YAW)) % YAW_BINS
+            index = (bx * bins_y + by) * YAW_BINS + bt
+            word = index >> 6
+            bit = np.uint64(1) << np.uint64(index & 63)
+            if occupied[word] & bit == 0:
+                occupied[word] |= bit
+                touched[bins] = word
+                bins += 1
+                limit = kld_limit(bins, pf_err, z, min_n, max_n)
+        else:
+            if not keys_cleared:
+                keys[:] = _EMPTY
+                keys_cleared = True
+            key = bin_key(x, y, yaw)
+            slot = table_slot(keys, key, shift)
+            if keys[slot] == _EMPTY:
+                keys[slot] = key
+                touched[bins] = -1
+                bins += 1
+                limit = kld_limit(bins, pf_err, z, min_n, max_n)
         count += 1
         if count > limit:
             break
-        position = next_bit_reversed(position, bits)
+    for j in range(bins):
+        if touched[j] >= 0:
+            occupied[touched[j]] = 0
     return count
 
 

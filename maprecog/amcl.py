@@ -44,10 +44,8 @@ def _next_power_of_two(n: int) -> int:
 
 @functools.lru_cache(maxsize=8)
 def _bit_reversal(size: int) -> np.ndarray:
-    """The resampler's draw order for ``size`` positions, shared read-only by all filters."""
-    table = resample.bit_reversal_permutation(size)
-    table.flags.writeable = False
-    return table
+    """The resampler's draw order for ``size`` positions, shared by all filters (never written)."""
+    return resample.bit_reversal_permutation(size)
 
 
 def _kld_bin_squares(grid: OccupancyGrid) -> tuple[int, int]:

@@ -1,0 +1,118 @@
+"""Compile the kernels of a run on two processes at once when numba's cache is empty.
+
+A first ``maprecog run`` spends most of its time compiling some forty kernels one
+after another: numba compiles under a process-wide lock, so a second thread
+cannot help, but a second process can. It compiles the same kernels into the
+same on-disk cache (``cache=True``), working from the other end of the list,
+and the run then loads what it compiled. With a warm cache nothing is started.
+
+The list (``kernel_signatures.SIGNATURES``) holds the signatures a run of each
+laser model compiles, in the order the run needs them; a kernel missing from it
+still compiles on demand, as without this module.
+"""
+
+from __future__ import annotations
+
+import importlib
+import multiprocessing
+import os
+import signal
+import time
+from dataclasses import dataclass
+
+import numba
+from numba.core import sigutils
+
+from maprecog.kernel_signatures import SIGNATURES
+
+
+@dataclass(frozen=True)
+class CompileReport:
+    """What ``compile_kernels`` did: signatures compiled or loaded here and by the helper."""
+
+    cold: bool
+    here: int
+    helper: int
+    seconds: float
+
+
+def kernel_entries(laser_model_type: str) -> list[tuple[str, str, str]]:
+    """(module, function, signature) of the kernels a run of this laser model compiles, in order."""
+    return [
+        (module, function, signature)
+        for models, module, function, signature in SIGNATURES
+        if laser_model_type in models.split(",")
+    ]
+
+
+def _compile(entry: tuple[str, str, str]) -> bool:
+    """Compile one signature or load it from the cache; True when it had to be compiled."""
+    module, function, signature = entry
+    dispatcher = getattr(importlib.import_module(module), function)
+    args, _ = sigutils.normalize_signature(signature)
+    if args in dispatcher.overloads:
+        return False
+    misses = sum(dispatcher.stats.cache_misses.values())
+    dispatcher.compile(args)
+    return sum(dispatcher.stats.cache_misses.values()) > misses
+
+
+def _take_from_back(entries, front, back, lock, done) -> None:
+    """The helper process: compile entries from the back until it meets the caller.
+
+    Ctrl-C is the caller's to handle, and an entry that fails to compile is
+    left to compile (and report its error) in the caller when first called.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    while True:
+        with lock:
+            if back.value <= front.value:
+                return
+            back.value -= 1
+            index = back.value
+        try:
+            _compile(entries[index])
+        except Exception:
+            continue
+        with lock:
+            done.value += 1
+
+
+def compile_kernels(laser_model_type: str, processes: int = 0) -> CompileReport:
+    """Make the kernels of a run of this laser model ready, on two processes if the cache is cold.
+
+    The first entry is compiled (or loaded) here; if it was not in the cache, a
+    helper process takes entries from the back of the list while this one takes
+    them from the front, and this returns once the helper has stopped. With a
+    warm cache, one CPU or ``processes=1`` (0: two if there are two CPUs), or
+    numba's JIT disabled, nothing else starts and the kernels load when first
+    called, as usual.
+    """
+    started = time.perf_counter()
+    entries = kernel_entries(laser_model_type)
+    processes = processes or min(2, os.cpu_count() or 1)
+    if numba.config.DISABLE_JIT or not entries or not _compile(entries[0]):
+        return CompileReport(False, 1 if entries else 0, 0, time.perf_counter() - started)
+    if processes < 2:
+        for entry in entries[1:]:
+            _compile(entry)
+        return CompileReport(True, len(entries), 0, time.perf_counter() - started)
+    context = multiprocessing.get_context("spawn")
+    lock = context.Lock()
+    front, back = context.Value("i", 1, lock=False), context.Value("i", len(entries), lock=False)
+    done = context.Value("i", 0, lock=False)
+    helper = context.Process(
+        target=_take_from_back, args=(entries, front, back, lock, done), daemon=True
+    )
+    helper.start()
+    here = 1
+    while True:
+        with lock:
+            if front.value >= back.value:
+                break
+            index = front.value
+            front.value += 1
+        _compile(entries[index])
+        here += 1
+    helper.join()
+    return CompileReport(True, here, done.value, time.perf_counter() - started)

@@ -1,0 +1,117 @@
+"""Write maprecog/kernel_signatures.py: the kernel signatures a run of each laser model compiles.
+
+Each laser model is run on the bundled study log (``maprecog.recognise`` with
+the default parameters) in a fresh interpreter with an empty numba cache; the
+kernels compiled are listed in the order they were finished (a helper before
+the kernel calling it), the default model's first.
+``tests/test_precompile.py`` checks that the file still matches what a run compiles.
+
+    python scripts/kernel_signatures.py
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from numba.core import sigutils
+
+ROOT = Path(__file__).resolve().parent.parent
+TARGET = ROOT / "maprecog" / "kernel_signatures.py"
+LASER_MODELS = ("likelihood_field", "likelihood_field_prob", "beam")
+
+# Run in a child: record every maprecog kernel numba compiles, as (module, function, signature).
+RECORDER = r"""
+import json, sys
+from numba.core import event, types
+
+def text(t):
+    if isinstance(t, types.Array):
+        assert t.mutable, f'{t}: a read-only array has no signature text'
+        dims = [":"] * (t.ndim - 1) + ["::1" if t.layout == "C" else ":"]
+        return f"{t.dtype}[{', '.join(dims)}]"
+    return str(t)
+
+compiled = []
+
+class Recorder(event.Listener):
+    def on_start(self, ev):
+        pass
+
+    def on_end(self, ev):
+        dispatcher = ev.data["dispatcher"]
+        module = dispatcher.py_func.__module__
+        if module.startswith("maprecog.kernels."):
+            args = [text(t) for t in ev.data["args"]]
+            sig = "(" + ", ".join(args) + ("," if len(args) == 1 else "") + ")"
+            compiled.append((module, dispatcher.py_func.__name__, sig))
+
+event.register("numba:compile", Recorder())
+from maprecog.config import AmclParams, RunParams
+from maprecog.io.mapserver import read_maps
+from maprecog.io.registry import open_scans
+from maprecog.recognise import recognise
+params = RunParams(amcl=AmclParams(laser_model_type=sys.argv[1]))
+recognise(read_maps(["maps/"]), open_scans("scans/study.csv"), params)
+print(json.dumps(compiled), file=sys.stderr)
+"""
+
+
+def compiled_by(model: str) -> list[tuple[str, str, str]]:
+    """The kernels a cold run of ``model`` compiles, in the order they were finished."""
+    with tempfile.TemporaryDirectory() as cache:
+        done = subprocess.run(
+            [sys.executable, "-c", RECORDER, model],
+            cwd=ROOT,
+            env={**os.environ, "NUMBA_CACHE_DIR": cache},
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    return [tuple(entry) for entry in json.loads(done.stderr.strip().splitlines()[-1])]
+
+
+def has_text(signature: str) -> bool:
+    """Whether numba reads the signature back (a literal or tuple argument it does not:
+    such a helper compiles inside its caller)."""
+    try:
+        sigutils.normalize_signature(signature)
+    except Exception:
+        return False
+    return True
+
+
+def table_text(runs: dict[str, list[tuple[str, str, str]]]) -> str:
+    order: list[tuple[str, str, str]] = []
+    for entries in runs.values():
+        order.extend(e for e in entries if e not in order and has_text(e[2]))
+    lines = [
+        '"""Kernel signatures a run of each laser model compiles, in the order it needs them.',
+        "",
+        "Written by scripts/kernel_signatures.py; read by maprecog.precompile.",
+        '"""',
+        "",
+        "SIGNATURES = (",
+    ]
+    for entry in order:
+        models = ",".join(model for model, entries in runs.items() if entry in entries)
+        lines.append("    (")
+        lines.extend(f'        "{field}",' for field in (models, *entry))
+        lines.append("    ),")
+    lines.append(")")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    runs = {model: compiled_by(model) for model in LASER_MODELS}
+    TARGET.write_text(table_text(runs))
+    count = sum(map(len, runs.values()))
+    print(f"{TARGET.relative_to(ROOT)}: {count} signatures over {len(runs)} models")
+
+
+if __name__ == "__main__":
+    main()

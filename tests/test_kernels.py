@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from maprecog.kernels import evidence, field, motion, resample, rng, sensor, stats
+from maprecog.kernels import evidence, field, motion, resample, rng, sensor, stats, trig
 
 
 def _state(seed: int = 1) -> np.ndarray:
@@ -55,11 +55,39 @@ def test_steered_likelihood_field_gives_both_terms_in_one_pass():
     out, steer, pc, ps = (np.empty(n) for _ in range(4))
     cells = sensor.padded_cells(np.stack((cube, logs), -1), (1e-3, -7.0))
     sensor.likelihood_field_steered(px, py, pt, n, bx, by, cells, 40, 30, 20.0, out, steer, pc, ps)
-    assert pc.tolist() == np.cos(pt).tolist() and ps.tolist() == np.sin(pt).tolist()
+    np.testing.assert_array_max_ulp(pc, np.cos(pt), maxulp=2)
+    np.testing.assert_array_max_ulp(ps, np.sin(pt), maxulp=2)
     want_out = naive.likelihood_field(px, py, pt, bx * 0.05, by * 0.05, cube, 0.05, 1e-3)
     want_steer = naive.field_log_sum(px, py, pt, bx * 0.05, by * 0.05, logs, 0.05, -7.0)
     np.testing.assert_allclose(out, want_out, rtol=1e-5)
     np.testing.assert_allclose(steer, want_steer, rtol=1e-5)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    arrays(
+        np.float64,
+        st.integers(1, 40),
+        elements=st.one_of(
+            st.floats(-4.0, 4.0),
+            st.floats(-1e5, 1e5),
+            st.sampled_from([0.0, -0.0, np.pi / 4, -np.pi / 4, np.pi / 2, np.pi, -np.pi, 5e5]),
+        ),
+    )
+)
+def test_vector_cos_sin_is_within_two_ulp_of_the_library(t):
+    c, s = np.empty_like(t), np.empty_like(t)
+    trig.cos_sin(t, t.size, c, s)
+    np.testing.assert_array_max_ulp(c, np.cos(t), maxulp=2)
+    np.testing.assert_array_max_ulp(s, np.sin(t), maxulp=2)
+
+
+def test_vector_cos_sin_hands_far_angles_and_nan_to_the_library():
+    t = np.array([0.3, 1e7, -2.5, np.nan])
+    c, s = np.empty_like(t), np.empty_like(t)
+    trig.cos_sin(t, t.size, c, s)
+    assert c[:3].tolist() == [math.cos(a) for a in t[:3]] and np.isnan(c[3])
+    assert s[:3].tolist() == [math.sin(a) for a in t[:3]] and np.isnan(s[3])
 
 
 def test_score_table_is_nav2_mixture_cubed():
@@ -411,12 +439,10 @@ def test_differential_motion_draws_in_the_order_of_nav2s_loop(step, alphas):
         trans_hat = trans - naive.gaussian(state, sd_trans)
         rot2_hat = motion.wrap_angle(rot2 - naive.gaussian(state, sd_rot2))
         heading = start[2, j] + rot1_hat
-        want = (
-            start[0, j] + trans_hat * math.cos(heading),
-            start[1, j] + trans_hat * math.sin(heading),
-            motion.wrap_angle(heading + rot2_hat),
-        )
-        assert tuple(got[:, j]) == want
+        assert got[2, j] == motion.wrap_angle(heading + rot2_hat)
+        # cos and sin within 2 ulp of the library's (trig.cos_sin)
+        assert got[0, j] == pytest.approx(start[0, j] + trans_hat * math.cos(heading), abs=1e-15)
+        assert got[1, j] == pytest.approx(start[1, j] + trans_hat * math.sin(heading), abs=1e-15)
 
 
 def test_motion_noise_has_nav2_standard_deviation():

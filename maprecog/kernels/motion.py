@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from maprecog.kernels.rng import standard_normals
+from maprecog.kernels.trig import cos_sin
 
 # Particles whose noise is drawn in one vectorised batch (rng.standard_normals).
 NOISE_BLOCK = 256
@@ -89,6 +90,8 @@ def sample_differential(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4,
     per = (sd_rot1 > 0.0) + (sd_trans > 0.0) + (sd_rot2 > 0.0)
     uniforms = np.empty(3 * NOISE_BLOCK)
     noise = np.empty(3 * NOISE_BLOCK)
+    heading, step, turn = np.empty(NOISE_BLOCK), np.empty(NOISE_BLOCK), np.empty(NOISE_BLOCK)
+    c, s = np.empty(NOISE_BLOCK), np.empty(NOISE_BLOCK)
     for first in range(0, n, NOISE_BLOCK):
         last = min(first + NOISE_BLOCK, n)
         standard_normals(state, (last - first) * per, uniforms, noise)
@@ -97,13 +100,15 @@ def sample_differential(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4,
             e_rot1, k = _take(sd_rot1, noise, k)
             e_trans, k = _take(sd_trans, noise, k)
             e_rot2, k = _take(sd_rot2, noise, k)
-            rot1_hat = wrap_angle(rot1 - e_rot1)
-            trans_hat = trans - e_trans
-            rot2_hat = wrap_angle(rot2 - e_rot2)
-            heading = pt[j] + rot1_hat
-            px[j] += trans_hat * math.cos(heading)
-            py[j] += trans_hat * math.sin(heading)
-            pt[j] = wrap_angle(heading + rot2_hat)
+            heading[j - first] = pt[j] + wrap_angle(rot1 - e_rot1)
+            step[j - first] = trans - e_trans
+            turn[j - first] = wrap_angle(rot2 - e_rot2)
+        cos_sin(heading, last - first, c, s)
+        for j in range(first, last):
+            i = j - first
+            px[j] += step[i] * c[i]
+            py[j] += step[i] * s[i]
+            pt[j] = wrap_angle(heading[i] + turn[i])
 
 
 @njit(cache=True, nogil=True)
@@ -138,19 +143,21 @@ def sample_omnidirectional(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alph
     per = (sd_trans > 0.0) + (sd_rot > 0.0) + (sd_strafe > 0.0)
     uniforms = np.empty(3 * NOISE_BLOCK)
     noise = np.empty(3 * NOISE_BLOCK)
+    heading, c, s = np.empty(NOISE_BLOCK), np.empty(NOISE_BLOCK), np.empty(NOISE_BLOCK)
     for first in range(0, n, NOISE_BLOCK):
         last = min(first + NOISE_BLOCK, n)
         standard_normals(state, (last - first) * per, uniforms, noise)
+        for j in range(first, last):
+            heading[j - first] = bearing + pt[j]
+        cos_sin(heading, last - first, c, s)
         k = 0
         for j in range(first, last):
-            heading = bearing + pt[j]
-            c = math.cos(heading)
-            s = math.sin(heading)
+            i = j - first
             e_trans, k = _take(sd_trans, noise, k)
             e_rot, k = _take(sd_rot, noise, k)
             strafe_hat, k = _take(sd_strafe, noise, k)
             trans_hat = trans + e_trans
             rot_hat = rot + e_rot
-            px[j] += trans_hat * c + strafe_hat * s
-            py[j] += trans_hat * s - strafe_hat * c
+            px[j] += trans_hat * c[i] + strafe_hat * s[i]
+            py[j] += trans_hat * s[i] - strafe_hat * c[i]
             pt[j] = wrap_angle(pt[j] + rot_hat)

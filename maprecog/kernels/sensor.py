@@ -4,7 +4,8 @@ Each kernel writes ``out[j] = log p(z | particle j)`` with nav2's definition of
 p, so the driver can weight in log space and get the scan's marginal likelihood
 (the evidence) without underflow. Speed comes from two precomputations in the
 driver: scan endpoints are expressed in the robot base frame, in cells, so a
-particle costs one sin/cos and each beam one table read; and the per-beam term
+particle costs one sin/cos (vectorised: :mod:`maprecog.kernels.trig`) and each
+beam one table read; and the per-beam term
 of the likelihood-field models is tabulated per cell (see :func:`score_table`).
 """
 
@@ -14,6 +15,10 @@ import math
 
 import numpy as np
 from numba import njit
+
+from maprecog.kernels.trig import cos_sin
+
+HEADING_BLOCK = 256  # particles whose cos and sin are taken in one vector loop
 
 
 @njit(cache=True, nogil=True)
@@ -75,27 +80,39 @@ def likelihood_field(px, py, pt, n, bx, by, cells, width, height, inv_resolution
     ``cells``: the pz^3 table from :func:`padded_cells` (off the map: the value
     at max distance). The beams are summed in four interleaved partial sums in
     a fixed order, so a result does not depend on the machine's vector width.
+    The headings' cos and sin are taken HEADING_BLOCK particles at a time.
     """
     m = bx.shape[0]
     index = np.empty(m, dtype=np.int32)
-    for j in range(n):
-        c = math.cos(pt[j])
-        s = math.sin(pt[j])
-        endpoint_cells(
-            px[j] * inv_resolution, py[j] * inv_resolution, c, s, bx, by, width, height, index
-        )
-        p0 = p1 = p2 = p3 = 0.0
-        i = 0
-        while i + 4 <= m:
-            p0 += cells[index[i]]
-            p1 += cells[index[i + 1]]
-            p2 += cells[index[i + 2]]
-            p3 += cells[index[i + 3]]
-            i += 4
-        while i < m:
-            p0 += cells[index[i]]
-            i += 1
-        out[j] = math.log(1.0 + ((p0 + p1) + (p2 + p3)))
+    block_c = np.empty(HEADING_BLOCK)
+    block_s = np.empty(HEADING_BLOCK)
+    for start in range(0, n, HEADING_BLOCK):
+        stop = min(start + HEADING_BLOCK, n)
+        cos_sin(pt[start:stop], stop - start, block_c, block_s)
+        for j in range(start, stop):
+            endpoint_cells(
+                px[j] * inv_resolution,
+                py[j] * inv_resolution,
+                block_c[j - start],
+                block_s[j - start],
+                bx,
+                by,
+                width,
+                height,
+                index,
+            )
+            p0 = p1 = p2 = p3 = 0.0
+            i = 0
+            while i + 4 <= m:
+                p0 += cells[index[i]]
+                p1 += cells[index[i + 1]]
+                p2 += cells[index[i + 2]]
+                p3 += cells[index[i + 3]]
+                i += 4
+            while i < m:
+                p0 += cells[index[i]]
+                i += 1
+            out[j] = math.log(1.0 + ((p0 + p1) + (p2 + p3)))
 
 
 @njit(cache=True, nogil=True)
@@ -112,12 +129,12 @@ def likelihood_field_steered(
     """
     m = bx.shape[0]
     index = np.empty(m, dtype=np.int32)
+    cos_sin(pt[:n], n, pc, ps)
     for j in range(n):
-        c = math.cos(pt[j])
-        s = math.sin(pt[j])
         endpoint_cells(
-            px[j] * inv_resolution, py[j] * inv_resolution, c, s, bx, by, width, height, index
-        )
+            px[j] * inv_resolution, py[j] * inv_resolution, pc[j], ps[j], bx, by, width, height,
+            index,
+        )  # fmt: skip
         p0 = p1 = p2 = p3 = 0.0
         t0 = t1 = t2 = t3 = 0.0
         i = 0
@@ -138,8 +155,6 @@ def likelihood_field_steered(
             i += 1
         out[j] = math.log(1.0 + ((p0 + p1) + (p2 + p3)))
         steer[j] = (t0 + t1) + (t2 + t3)
-        pc[j] = c
-        ps[j] = s
 
 
 @njit(cache=True, nogil=True)

@@ -14,6 +14,7 @@ from numba import njit
 
 from maprecog.kernels.field import count_not_free
 from maprecog.kernels.resample import _EMPTY, YAW_BINS, bin_key, table_shift, table_slot, unpack_key
+from maprecog.kernels.trig import cos_sin
 
 # Half of the 26 neighbours of a bin: linking each bin to these links all pairs.
 _HALF_NEIGHBOURS = tuple(
@@ -134,9 +135,7 @@ def cloud_stats(
 @njit(cache=True, nogil=True)
 def headings(pt, n, pc, ps):
     """``pc[j], ps[j] = cos, sin of pt[j]``, for models whose sensor kernel does not write them."""
-    for j in range(n):
-        pc[j] = math.cos(pt[j])
-        ps[j] = math.sin(pt[j])
+    cos_sin(pt[:n], n, pc, ps)
 
 
 @njit(cache=True, nogil=True)

@@ -71,6 +71,12 @@ SIGNATURES = (
         "(int64[::1], int64, float64, int64, float64[::1], float64[::1], float64[::1], uint64[::1])",
     ),
     (
+        "likelihood_field,likelihood_field_prob,beam",
+        "maprecog.kernels.trig",
+        "cos_sin",
+        "(float64[::1], int64, float64[::1], float64[::1])",
+    ),
+    (
         "likelihood_field",
         "maprecog.kernels.sensor",
         "endpoint_cells",

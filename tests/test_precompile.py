@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import json
 import os
 import subprocess
@@ -72,8 +73,22 @@ print(json.dumps(missing))
 
 @pytest.mark.parametrize("model", LASER_MODELS)
 def test_the_list_holds_every_kernel_a_run_calls(model):
-    """A kernel whose argument types changed must be listed anew (scripts/kernel_signatures.py)."""
+    """A kernel whose argument types changed must be listed anew (scripts/kernel_signatures.py).
+
+    With a warm cache only the kernels called from Python show; the helpers they
+    call are checked on a cold run of the default model below.
+    """
     assert json.loads(_python(LOADED, model)) == []
+
+
+def test_the_list_is_what_a_cold_run_of_the_default_model_compiles():
+    spec = importlib.util.spec_from_file_location(
+        "kernel_signatures_script", ROOT / "scripts" / "kernel_signatures.py"
+    )
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    compiled = {e for e in script.compiled_by("likelihood_field") if script.has_text(e[2])}
+    assert compiled == set(kernel_entries("likelihood_field"))
 
 
 # A cold cache: this process and the helper share five small kernels (how many

@@ -185,8 +185,9 @@ def test_headings_carried_through_an_update_are_those_of_the_cloud(model):
         flt.update(old, odom, LaserFrame.build(scan.ranges, scan.geometry, params))
         old = odom
         n = flt.n
-        assert flt.c[:n].tolist() == np.cos(flt.t[:n]).tolist()
-        assert flt.s[:n].tolist() == np.sin(flt.t[:n]).tolist()
+        # within 2 ulp: the kernels take them from trig.cos_sin
+        np.testing.assert_array_max_ulp(flt.c[:n], np.cos(flt.t[:n]), maxulp=2)
+        np.testing.assert_array_max_ulp(flt.s[:n], np.sin(flt.t[:n]), maxulp=2)
 
 
 def test_map_evidence_of_a_global_start_matches_the_exact_cloud_average():

@@ -192,11 +192,10 @@ def likelihood_field_prob(
     m = bx.shape[0]
     for i in range(m):
         counts[i] = 0
+    cos_sin(pt[:n], n, pc, ps)
     for j in range(n):
-        c = math.cos(pt[j])
-        s = math.sin(pt[j])
-        pc[j] = c
-        ps[j] = s
+        c = pc[j]
+        s = ps[j]
         x0 = px[j] * inv_resolution
         y0 = py[j] * inv_resolution
         total = 0.0

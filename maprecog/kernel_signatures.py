@@ -151,14 +151,20 @@ SIGNATURES = (
     (
         "likelihood_field,likelihood_field_prob,beam",
         "maprecog.kernels.resample",
+        "bin_of",
+        "(float64, float64, float64)",
+    ),
+    (
+        "likelihood_field,likelihood_field_prob,beam",
+        "maprecog.kernels.resample",
         "kld_limit",
         "(int64, float64, float64, int64, int64)",
     ),
     (
         "likelihood_field,likelihood_field_prob,beam",
         "maprecog.kernels.resample",
-        "bin_key",
-        "(float64, float64, float64)",
+        "pack_key",
+        "(int64, int64, int64)",
     ),
     (
         "likelihood_field,likelihood_field_prob,beam",
@@ -171,6 +177,12 @@ SIGNATURES = (
         "maprecog.kernels.resample",
         "kld_resample",
         "(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], int64, float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], int64[::1], int32[::1], int64[::1], uint64[::1], int64, int64, int64[::1], int64, int64, float64, float64, float64, int64[::1], int64, float64, uint64[::1])",
+    ),
+    (
+        "likelihood_field,likelihood_field_prob,beam",
+        "maprecog.kernels.resample",
+        "bin_key",
+        "(float64, float64, float64)",
     ),
     (
         "likelihood_field,likelihood_field_prob,beam",

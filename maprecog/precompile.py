@@ -17,7 +17,6 @@ import importlib
 import multiprocessing
 import os
 import signal
-import time
 from dataclasses import dataclass
 
 import numba
@@ -28,12 +27,12 @@ from maprecog.kernel_signatures import SIGNATURES
 
 @dataclass(frozen=True)
 class CompileReport:
-    """What ``compile_kernels`` did: signatures compiled or loaded here and by the helper."""
+    """What ``compile_kernels`` did: whether the cache was cold, and the signatures
+    compiled or loaded here and by the helper process."""
 
     cold: bool
     here: int
     helper: int
-    seconds: float
 
 
 def kernel_entries(laser_model_type: str) -> list[tuple[str, str, str]]:
@@ -88,15 +87,14 @@ def compile_kernels(laser_model_type: str, processes: int = 0) -> CompileReport:
     numba's JIT disabled, nothing else starts and the kernels load when first
     called, as usual.
     """
-    started = time.perf_counter()
     entries = kernel_entries(laser_model_type)
     processes = processes or min(2, os.cpu_count() or 1)
     if numba.config.DISABLE_JIT or not entries or not _compile(entries[0]):
-        return CompileReport(False, 1 if entries else 0, 0, time.perf_counter() - started)
+        return CompileReport(False, 1 if entries else 0, 0)
     if processes < 2:
         for entry in entries[1:]:
             _compile(entry)
-        return CompileReport(True, len(entries), 0, time.perf_counter() - started)
+        return CompileReport(True, len(entries), 0)
     context = multiprocessing.get_context("spawn")
     lock = context.Lock()
     front, back = context.Value("i", 1, lock=False), context.Value("i", len(entries), lock=False)
@@ -115,4 +113,4 @@ def compile_kernels(laser_model_type: str, processes: int = 0) -> CompileReport:
         _compile(entries[index])
         here += 1
     helper.join()
-    return CompileReport(True, here, done.value, time.perf_counter() - started)
+    return CompileReport(True, here, done.value)

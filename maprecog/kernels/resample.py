@@ -29,12 +29,24 @@ _HASH = np.uint64(0x9E3779B97F4A7C15)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def bin_of(x, y, yaw):
+    """(x, y, yaw) indices of the AMCL histogram bin holding pose (x, y, yaw in [-pi, pi))."""
+    bx = int(math.floor(x / BIN_XY))
+    by = int(math.floor(y / BIN_XY))
+    return bx, by, int(math.floor((yaw + math.pi) / BIN_YAW)) % YAW_BINS
+
+
+@njit(cache=True, nogil=True)
+def pack_key(bx, by, bt):
+    """int64 key of bin (bx, by, bt): a hash table's key, unpacked by :func:`unpack_key`."""
+    return ((bx + _OFFSET) << 26) | ((by + _OFFSET) << 6) | bt
+
+
+@njit(cache=True, nogil=True)
 def bin_key(x, y, yaw):
     """int64 key of the AMCL histogram bin holding pose (x, y, yaw in [-pi, pi))."""
-    bx = int(math.floor(x / BIN_XY)) + _OFFSET
-    by = int(math.floor(y / BIN_XY)) + _OFFSET
-    bt = int(math.floor((yaw + math.pi) / BIN_YAW)) % YAW_BINS
-    return (bx << 26) | (by << 6) | bt
+    bx, by, bt = bin_of(x, y, yaw)
+    return pack_key(bx, by, bt)
 
 
 @njit(cache=True, nogil=True)
@@ -185,10 +197,8 @@ def kld_resample(
         out_t[count] = yaw
         out_c[count] = cos_yaw
         out_s[count] = sin_yaw
-        bx = int(math.floor(x / BIN_XY))
-        by = int(math.floor(y / BIN_XY))
+        bx, by, bt = bin_of(x, y, yaw)
         if 0 <= bx < bins_x and 0 <= by < bins_y:
-            bt = int(math.floor((yaw + math.pi) / BIN_YAW)) % YAW_BINS
             index = (bx * bins_y + by) * YAW_BINS + bt
             word = index >> 6
             bit = np.uint64(1) << np.uint64(index & 63)
@@ -201,7 +211,7 @@ def kld_resample(
             if not keys_cleared:
                 keys[:] = _EMPTY
                 keys_cleared = True
-            key = bin_key(x, y, yaw)
+            key = pack_key(bx, by, bt)
             slot = table_slot(keys, key, shift)
             if keys[slot] == _EMPTY:
                 keys[slot] = key

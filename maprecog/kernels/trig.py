@@ -1,11 +1,12 @@
 """cos and sin of many angles at once, in a loop LLVM runs on vector lanes.
 
-``math.cos`` and ``math.sin`` are library calls, one angle at a time: about 21
-ns a particle on this project's machines, a third of the likelihood-field
-kernel's work per particle besides its 60 beams. Here the angle is reduced by
-multiples of pi/2 (pi/2 split in three parts, exact for |angle| < 2^20) and
-both functions come from minimax polynomials on [-pi/4, pi/4], with no branch
-and no call, within 2 ulp of the library's values (tests/test_kernels.py).
+``math.cos`` and ``math.sin`` are library calls, one angle at a time: 13-21 ns
+a particle on this project's machines, beside about 110 ns for the particle's
+60 likelihood-field beams. Here the angle is reduced by multiples of pi/2 (pi/2
+split in three parts, the reduction exact below REDUCTION_LIMIT) and both
+functions come from minimax polynomials on [-pi/4, pi/4], with no branch and no
+call: about 4 ns an angle, within 2 ulp of the library's values
+(tests/test_kernels.py).
 """
 
 from __future__ import annotations

@@ -35,6 +35,7 @@ EVIDENCE_SAMPLES = 256
 RANGE_TABLE_BLOCK = 4
 RANGE_TABLE_BINS = 180
 RANGE_TABLE_LIMIT = 1 << 30
+KEYED_DISTANCES_MOST = 1 << 16  # distinct distances a field's keys are ranked among in one pass
 KLD_BITSET_LIMIT = 1 << 26  # bytes: 64 MiB of bits covers 3.7 km^2 of map
 
 
@@ -266,7 +267,7 @@ class MapFilter:
     def _build_model_tables(self) -> None:
         p = self.params
         grid = self.grid
-        self.score_cells = None  # likelihood_field: (pz^3, log pz) per cell, for one read
+        self.cell_keys = None  # likelihood_field: a key per cell into cell_terms
         self.range_table = None
         blocking = (grid.cells != 0).astype(np.uint8)
         self.block = field.cell_distances(blocking)
@@ -288,25 +289,49 @@ class MapFilter:
         )
         mode = 0 if p.laser_model_type == "likelihood_field" else 1
         self.dist = dist
-        score = sensor.score_table(dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, mode)
         far = np.full((1, 1), p.laser_likelihood_max_dist, dtype=np.float32)
         self.off_map_score = float(
             sensor.score_table(far, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, mode)[0, 0]
         )
         if mode == 0:
-            log_score = sensor.score_table(dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1)
-            off_map_log_score = float(
-                sensor.score_table(far, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1)[0, 0]
-            )
-            self.score_cells = sensor.padded_cells(
-                np.stack((score, log_score), -1), (self.off_map_score, off_map_log_score)
-            )
+            self._build_keyed_field(dist, far)
         else:
+            score = sensor.score_table(dist, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, 1)
             self.score = score
             self.scratch = np.empty(
                 (p.initial_count(grid.free_area), p.max_beams + 1), dtype=np.float32
             )
             self.counts = np.empty(p.max_beams + 1, dtype=np.int64)
+
+    def _build_keyed_field(self, dist: np.ndarray, far: np.ndarray) -> None:
+        """likelihood_field's tables: per cell a key (uint8 for most maps), per key (pz^3, log pz).
+
+        A distance field holds few distinct distances (146 on freiburg-campus,
+        253 on intel at the default 2 m), so one byte a cell replaces the eight of
+        both float32 terms: a building's table then stays in cache (the terms
+        are the same numbers, read through the key). The key after the last
+        cell (:func:`sensor.padded_cells`) is the off-map row, the terms' last.
+        """
+        p = self.params
+        flat = dist.ravel()
+        ranks, distances = field.distinct_values(flat, KEYED_DISTANCES_MOST)
+        if distances.size == 0:  # a field finer than max_dist / 256 cells: sort instead
+            distances, ranks = np.unique(flat, return_inverse=True)
+        rows = distances.reshape(1, -1)
+        terms = np.empty((distances.size + 1, 2), dtype=np.float32)
+        for column, mode in ((0, 0), (1, 1)):
+            score = sensor.score_table(rows, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, mode)
+            terms[:-1, column] = score[0]
+            terms[-1, column] = sensor.score_table(
+                far, p.z_hit, p.z_rand, p.sigma_hit, self.range_max, mode
+            )[0, 0]
+        key_type = np.uint8 if terms.shape[0] <= 256 else np.uint16
+        if terms.shape[0] > 65536:
+            key_type = np.uint32
+        self.cell_terms = terms
+        self.cell_keys = sensor.padded_cells(
+            ranks.astype(key_type).reshape(dist.shape), distances.size
+        )
 
     def _build_range_table(self) -> None:
         """An all-zero (nothing cast yet) range table, unless it would exceed RANGE_TABLE_LIMIT."""
@@ -420,7 +445,7 @@ class MapFilter:
         if not steered:
             log_g = self.loglik
         else:
-            if self.score_cells is None:
+            if self.cell_keys is None:
                 # likelihood_field filled self.steer while scoring; the _prob model's
                 # own likelihood is already a sum of log pz (over the beams it keeps).
                 self.steer[:n] = self.loglik[:n]
@@ -486,7 +511,8 @@ class MapFilter:
                     b - a,
                     bx,
                     by,
-                    self.score_cells,
+                    self.cell_keys,
+                    self.cell_terms,
                     self.grid.width,
                     self.grid.height,
                     inv,

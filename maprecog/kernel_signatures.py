@@ -35,6 +35,12 @@ SIGNATURES = (
         "(float32[:, ::1], float64, float64, float64, float64, int64)",
     ),
     (
+        "likelihood_field",
+        "maprecog.kernels.field",
+        "distinct_values",
+        "(float32[::1], int64)",
+    ),
+    (
         "likelihood_field,likelihood_field_prob,beam",
         "maprecog.kernels.resample",
         "next_bit_reversed",
@@ -86,7 +92,7 @@ SIGNATURES = (
         "likelihood_field",
         "maprecog.kernels.sensor",
         "likelihood_field_steered",
-        "(float64[::1], float64[::1], float64[::1], int64, float64[::1], float64[::1], float32[:, ::1], int64, int64, float64, float64[::1], float64[::1], float64[::1], float64[::1])",
+        "(float64[::1], float64[::1], float64[::1], int64, float64[::1], float64[::1], uint8[::1], float32[:, ::1], int64, int64, float64, float64[::1], float64[::1], float64[::1], float64[::1])",
     ),
     (
         "likelihood_field,likelihood_field_prob,beam",
@@ -213,6 +219,12 @@ SIGNATURES = (
         "maprecog.kernels.stats",
         "cloud_summary",
         "(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], int64, int64[::1], int64[::1], int64[::1], int64[::1], float64[::1], float64[:, ::1], float64[::1], uint8[:, ::1], float64)",
+    ),
+    (
+        "likelihood_field",
+        "maprecog.kernels.sensor",
+        "likelihood_field_steered",
+        "(float64[::1], float64[::1], float64[::1], int64, float64[::1], float64[::1], uint16[::1], float32[:, ::1], int64, int64, float64, float64[::1], float64[::1], float64[::1], float64[::1])",
     ),
     (
         "likelihood_field,likelihood_field_prob,beam",

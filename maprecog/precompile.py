@@ -45,22 +45,28 @@ def kernel_entries(laser_model_type: str) -> list[tuple[str, str, str]]:
 
 
 def _compile(entry: tuple[str, str, str]) -> bool:
-    """Compile one signature or load it from the cache; True when it had to be compiled."""
+    """Compile one signature or load it from the cache; True when it had to be compiled.
+
+    An entry that no longer fits its kernel (a list older than the code) is
+    skipped: the kernel then compiles when first called, as without the list.
+    """
     module, function, signature = entry
-    dispatcher = getattr(importlib.import_module(module), function)
-    args, _ = sigutils.normalize_signature(signature)
-    if args in dispatcher.overloads:
+    try:
+        dispatcher = getattr(importlib.import_module(module), function)
+        args, _ = sigutils.normalize_signature(signature)
+        if args in dispatcher.overloads:
+            return False
+        misses = sum(dispatcher.stats.cache_misses.values())
+        dispatcher.compile(args)
+    except Exception:
         return False
-    misses = sum(dispatcher.stats.cache_misses.values())
-    dispatcher.compile(args)
     return sum(dispatcher.stats.cache_misses.values()) > misses
 
 
 def _take_from_back(entries, front, back, lock, done) -> None:
     """The helper process: compile entries from the back until it meets the caller.
 
-    Ctrl-C is the caller's to handle, and an entry that fails to compile is
-    left to compile (and report its error) in the caller when first called.
+    Ctrl-C is the caller's to handle.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     while True:
@@ -69,10 +75,7 @@ def _take_from_back(entries, front, back, lock, done) -> None:
                 return
             back.value -= 1
             index = back.value
-        try:
-            _compile(entries[index])
-        except Exception:
-            continue
+        _compile(entries[index])
         with lock:
             done.value += 1
 

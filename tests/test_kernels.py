@@ -44,23 +44,43 @@ def test_likelihood_field_matches_reference():
     np.testing.assert_allclose(out, want, rtol=1e-5)
 
 
-def test_steered_likelihood_field_gives_both_terms_in_one_pass():
+@pytest.mark.parametrize("key_type", [np.uint8, np.uint16])
+def test_steered_likelihood_field_gives_both_terms_in_one_pass(key_type):
     rng = np.random.default_rng(5)
-    cube = rng.random((30, 40)).astype(np.float32)
-    logs = np.log(rng.uniform(0.01, 1.0, (30, 40))).astype(np.float32)
+    terms = np.column_stack((rng.random(21), np.log(rng.uniform(0.01, 1.0, 21)))).astype(np.float32)
+    terms[20] = (1e-3, -7.0)  # the off-map row
+    keys = rng.integers(0, 20, (30, 40))
     n = 200
     px, py = rng.uniform(-0.2, 2.2, n), rng.uniform(-0.2, 1.7, n)
     pt = rng.uniform(-np.pi, np.pi, n)
     bx, by = rng.uniform(-1, 1, 25) / 0.05, rng.uniform(-1, 1, 25) / 0.05
     out, steer, pc, ps = (np.empty(n) for _ in range(4))
-    cells = sensor.padded_cells(np.stack((cube, logs), -1), (1e-3, -7.0))
-    sensor.likelihood_field_steered(px, py, pt, n, bx, by, cells, 40, 30, 20.0, out, steer, pc, ps)
+    cell_keys = sensor.padded_cells(keys.astype(key_type), 20)
+    sensor.likelihood_field_steered(
+        px, py, pt, n, bx, by, cell_keys, terms, 40, 30, 20.0, out, steer, pc, ps
+    )
     np.testing.assert_array_max_ulp(pc, np.cos(pt), maxulp=2)
     np.testing.assert_array_max_ulp(ps, np.sin(pt), maxulp=2)
+    cube, logs = terms[keys, 0], terms[keys, 1]
     want_out = naive.likelihood_field(px, py, pt, bx * 0.05, by * 0.05, cube, 0.05, 1e-3)
     want_steer = naive.field_log_sum(px, py, pt, bx * 0.05, by * 0.05, logs, 0.05, -7.0)
     np.testing.assert_allclose(out, want_out, rtol=1e-5)
     np.testing.assert_allclose(steer, want_steer, rtol=1e-5)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    arrays(np.float32, st.integers(1, 300), elements=st.sampled_from([0.0, -0.0, 0.05, 2.0, 1.5])),
+    st.integers(1, 6),
+)
+def test_distinct_values_rank_every_entry_by_its_bits(values, most):
+    ranks, distinct = field.distinct_values(values, most)
+    seen = list(dict.fromkeys(values.view(np.uint32).tolist()))  # bit patterns, first seen
+    if len(seen) > most:
+        assert distinct.size == 0
+        return
+    assert distinct.view(np.uint32).tolist() == seen  # -0.0 and 0.0 are kept apart
+    assert distinct[ranks].view(np.uint32).tolist() == values.view(np.uint32).tolist()
 
 
 @settings(max_examples=200, deadline=None)

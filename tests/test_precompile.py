@@ -14,7 +14,7 @@ import pytest
 from numba.core import sigutils
 
 from maprecog.kernel_signatures import SIGNATURES
-from maprecog.precompile import kernel_entries
+from maprecog.precompile import _compile, kernel_entries
 
 ROOT = Path(__file__).resolve().parent.parent
 LASER_MODELS = ("likelihood_field", "likelihood_field_prob", "beam")
@@ -53,7 +53,7 @@ from maprecog.config import AmclParams, RunParams
 from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans
 from maprecog.recognise import recognise
-from maprecog.precompile import kernel_entries
+from maprecog.precompile import _compile, kernel_entries
 from numba.core import sigutils
 
 params = RunParams(amcl=AmclParams(laser_model_type=sys.argv[1]))
@@ -130,6 +130,12 @@ def test_a_cold_cache_is_filled_by_both_processes(tmp_path):
     cold, here, helper, hits = json.loads(_python(*run, cache_dir=str(tmp_path / "cache")))
     assert not cold and (here, helper) == (1, 0)  # warm: the probe loads, nothing starts
     assert hits == 5  # what either process compiled is in the cache
+
+
+def test_an_entry_older_than_its_kernel_is_skipped():
+    """A list out of step with the code must not stop a run: the kernel compiles when called."""
+    assert not _compile(("maprecog.kernels.motion", "wrap_angle", "(float64, float64)"))
+    assert not _compile(("maprecog.kernels.motion", "no_such_kernel", "(float64,)"))
 
 
 def test_kernel_entries_keep_the_table_order_for_one_model():

@@ -15,6 +15,7 @@ from maprecog.belief import MapBelief, covariance_norm, invalid_fraction, log_li
 from maprecog.config import AmclParams, BeliefParams, RunParams
 from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans
+from maprecog.kernels import sensor
 from maprecog.recognise import Recogniser, recognise
 
 REPO = Path(__file__).resolve().parents[1]
@@ -164,6 +165,23 @@ def test_global_start_is_dense_and_is_cut_to_the_budget_at_the_first_update():
     step = flt.update(None, np.array(scan.odom), laser)
     assert step.particles == flt.n <= flt.capacity
     assert flt.x.size == flt.w.size == flt.capacity  # the dense buffers were given back
+
+
+@pytest.mark.parametrize("max_dist", [2.0, 0.3])
+def test_keyed_field_reads_each_cells_own_terms(max_dist):
+    """Through its key every cell reads the (pz^3, log pz) of its own distance; off the map,
+    the terms at laser_likelihood_max_dist."""
+    params = AmclParams(laser_likelihood_max_dist=max_dist)
+    grid = read_maps([REPO / "maps" / "garage.yaml"])[0]
+    flt = MapFilter(grid, params, 12.0, seed=1)
+    assert flt.cell_keys.dtype == np.uint8  # few distances: one byte a cell
+    args = (params.z_hit, params.z_rand, params.sigma_hit, 12.0)
+    far = np.full((1, 1), max_dist, dtype=np.float32)
+    for column in (0, 1):
+        want = sensor.score_table(flt.dist, *args, column).ravel()
+        read = flt.cell_terms[flt.cell_keys, column]
+        assert read[:-1].tolist() == want.tolist()
+        assert read[-1] == sensor.score_table(far, *args, column)[0, 0]
 
 
 @pytest.mark.parametrize("model", ["likelihood_field", "likelihood_field_prob", "beam"])

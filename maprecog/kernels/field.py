@@ -80,6 +80,43 @@ def distance_field(targets, resolution, max_dist):
 
 
 @njit(cache=True, nogil=True)
+def distinct_values(values, most):
+    """(ranks, distinct): each entry's rank among the distinct float32 ``values`` (1-D),
+    in order of first appearance, and those values; an empty ``distinct`` if
+    there are more than ``most`` of them.
+
+    A distance field holds few distinct distances (sqrt of whole squared cell
+    distances, capped), so a map's per-cell table can hold a small index into
+    a table of them. Values are told apart by their bits (an open-addressing
+    table), so equal distances get one rank and the ranking is exact.
+    """
+    bits = values.view(np.uint32)
+    size = 1
+    while size < 2 * most:
+        size *= 2
+    mask = size - 1
+    slot_value = np.empty(size, dtype=np.uint32)
+    slot_rank = np.full(size, -1, dtype=np.int32)
+    ranks = np.empty(values.shape[0], dtype=np.int32)
+    distinct = np.empty(most, dtype=np.float32)
+    count = 0
+    for i in range(values.shape[0]):
+        v = bits[i]
+        slot = int((np.uint64(v) * np.uint64(2654435761)) >> np.uint64(7)) & mask
+        while slot_rank[slot] != -1 and slot_value[slot] != v:
+            slot = (slot + 1) & mask
+        if slot_rank[slot] == -1:
+            if count == most:
+                return ranks, distinct[:0]
+            slot_value[slot] = v
+            slot_rank[slot] = count
+            distinct[count] = values[i]
+            count += 1
+        ranks[i] = slot_rank[slot]
+    return ranks, distinct[:count]
+
+
+@njit(cache=True, nogil=True)
 def cell_distances(targets):
     """uint8 distance in whole cells (rounded down, at most 255) to the nearest target.
 

@@ -117,15 +117,17 @@ def likelihood_field(px, py, pt, n, bx, by, cells, width, height, inv_resolution
 
 @njit(cache=True, nogil=True)
 def likelihood_field_steered(
-    px, py, pt, n, bx, by, cells, width, height, inv_resolution, out, steer, pc, ps
+    px, py, pt, n, bx, by, cell_keys, terms, width, height, inv_resolution, out, steer, pc, ps
 ):
     """:func:`likelihood_field`, in ``steer`` the sum of log pz over the beams, and in
     ``pc``, ``ps`` each particle's cos and sin of yaw (the pose statistics reuse them).
 
     The sum is a cheap stand-in for the beam model's log-likelihood that steers
-    the map-evidence draws (``MapFilter._beam_evidence``). ``cells[k]`` holds
-    (pz^3, log pz) side by side (:func:`padded_cells` of both tables), so both
-    terms of a beam come from one memory access.
+    the map-evidence draws (``MapFilter._beam_evidence``). A beam's cell gives
+    a key (``cell_keys``, :func:`padded_cells` of a per-cell key, any unsigned
+    integer type) into ``terms``, whose row holds (pz^3, log pz): one small read
+    per beam from a table that stays in cache, and a second from a few
+    kilobytes.
     """
     m = bx.shape[0]
     index = np.empty(m, dtype=np.int32)
@@ -139,19 +141,23 @@ def likelihood_field_steered(
         t0 = t1 = t2 = t3 = 0.0
         i = 0
         while i + 4 <= m:
-            a, b, d, e = index[i], index[i + 1], index[i + 2], index[i + 3]
-            p0 += cells[a, 0]
-            t0 += cells[a, 1]
-            p1 += cells[b, 0]
-            t1 += cells[b, 1]
-            p2 += cells[d, 0]
-            t2 += cells[d, 1]
-            p3 += cells[e, 0]
-            t3 += cells[e, 1]
+            a = cell_keys[index[i]]
+            b = cell_keys[index[i + 1]]
+            d = cell_keys[index[i + 2]]
+            e = cell_keys[index[i + 3]]
+            p0 += terms[a, 0]
+            t0 += terms[a, 1]
+            p1 += terms[b, 0]
+            t1 += terms[b, 1]
+            p2 += terms[d, 0]
+            t2 += terms[d, 1]
+            p3 += terms[e, 0]
+            t3 += terms[e, 1]
             i += 4
         while i < m:
-            p0 += cells[index[i], 0]
-            t0 += cells[index[i], 1]
+            k = cell_keys[index[i]]
+            p0 += terms[k, 0]
+            t0 += terms[k, 1]
             i += 1
         out[j] = math.log(1.0 + ((p0 + p1) + (p2 + p3)))
         steer[j] = (t0 + t1) + (t2 + t3)

@@ -5,8 +5,9 @@ another figure of the same run (nav2, one thread, a smaller case), so the ratios
 carry over between machines where the absolute times do not. Sections:
 
 1. full filter update, beam model, 60 beams, fixed N: maprecog vs nav2 ``amcl``
-2. the likelihood-field sensor kernel alone (ns per particle-beam), 1 vs 2 threads,
-   and the full likelihood-field update
+2. the likelihood-field sensor kernel alone (ns per particle-beam), 1 vs 2 threads;
+   the kernel a run calls against nav2's plain one on a large map; the full
+   likelihood-field update
 3. resampling + KLD on a spread and on a converged cloud
 4. one recognition step against the number of candidate maps, 1 vs 2 threads, after
    the host's own 2-thread ceilings (two copies of an arithmetic-only loop, and of
@@ -399,8 +400,65 @@ def kernel_rows(settings: Settings, building: Building) -> list[Row]:
                     notes,
                 )
             )
+    rows.append(keyed_field_row(settings))
     rows.append(likelihood_field_update_row(settings, building))
     return rows
+
+
+def keyed_field_row(settings: Settings) -> Row:
+    """The likelihood_field kernel a run calls (a byte key per cell; with the steering sum)
+    against nav2's plain kernel on the same map's float32 table, on a large real map.
+
+    A uniform cloud on freiburg-campus, the first update's case, one thread, the
+    two kernels in turn on the same particles and its log's first scan.
+    """
+    log("2: likelihood_field kernels on freiburg-campus")
+    folder = RADISH / "freiburg-campus"
+    grid = read_map(folder / "map.yaml")
+    scan = next(iter(read_csv_log(folder / "log.csv")))
+    n = settings.kernel_particles
+    params = AmclParams(
+        max_particles=n, min_particles=n, particles_per_m2=0.0, initial_particles_per_m2=0.0
+    )
+    _, range_max = model_range_limits(params, scan.geometry)
+    flt = MapFilter(grid, params, range_max, seed=5)
+    frame = LaserFrame.build(scan.ranges, scan.geometry, params)
+    inv = 1.0 / grid.resolution
+    bx, by = frame.valid_x * inv, frame.valid_y * inv
+    keys, terms = flt.cell_keys, flt.cell_terms
+    table = sensor.padded_cells(
+        terms[keys[:-1], 0].reshape(grid.height, grid.width), terms[-1, 0]
+    )  # the same pz^3 of every cell, as a float32 table
+    out, steer, pc, ps = (np.empty(n) for _ in range(4))
+    w, h = grid.width, grid.height
+
+    def keyed() -> None:
+        sensor.likelihood_field_steered(
+            flt.x, flt.y, flt.t, n, bx, by, keys, terms, w, h, inv, out, steer, pc, ps
+        )
+
+    def plain() -> None:
+        sensor.likelihood_field(flt.x, flt.y, flt.t, n, bx, by, table, w, h, inv, out)
+
+    times: dict[str, list[float]] = {"keyed": [], "plain": []}
+    keyed()
+    plain()
+    for _ in range(settings.kernel_repeats):
+        for name, kernel in (("keyed", keyed), ("plain", plain)):
+            start = time.perf_counter()
+            kernel()
+            times[name].append(time.perf_counter() - start)
+    per = {name: 1e9 * statistics.median(v) / (n * bx.size) for name, v in times.items()}
+    return Row(
+        2,
+        "likelihood_field kernel (ns per particle-beam)",
+        f"freiburg-campus {w}x{h} map, uniform cloud, 1 thread",
+        f"as a run calls it {per['keyed']:.2f} ({keys.nbytes / 2**20:.1f} MiB, {keys.dtype} keys)",
+        f"plain float32 table {per['plain']:.2f} ({table.nbytes / 2**20:.1f} MiB)",
+        ratio_text(per["plain"], per["keyed"], "speed-up"),
+        f"{n:,} particles x {bx.size} beams (its log's first scan), "
+        f"{settings.kernel_repeats} repeats each, in turn; {terms.shape[0]} distinct terms",
+    )
 
 
 def without_map_evidence(flt: MapFilter) -> MapFilter:

@@ -70,7 +70,7 @@ def test_steered_likelihood_field_gives_both_terms_in_one_pass(key_type):
 
 @settings(max_examples=60, deadline=None)
 @given(
-    arrays(np.float32, st.integers(1, 300), elements=st.sampled_from([0.0, -0.0, 0.05, 2.0, 1.5])),
+    arrays(np.float32, st.integers(1, 300), elements=st.sampled_from([0.0, -0.0, 0.375, 2.0, 1.5])),
     st.integers(1, 6),
 )
 def test_distinct_values_rank_every_entry_by_its_bits(values, most):

@@ -66,14 +66,12 @@ def run(
     """
     from maprecog.io.mapserver import read_maps
     from maprecog.io.registry import open_scans
-    from maprecog.precompile import compile_kernels
     from maprecog.recognise import recognise
     from maprecog.report import dump_json, format_text, result_to_dict, step_to_dict
 
     if as_json and jsonl:
         raise DataError("--json and --jsonl exclude each other")
     params = build_run_params(**options)
-    compile_kernels(params.amcl.laser_model_type, processes=params.threads)
     grids = read_maps(map_paths)
     readers = reader_options(scan_topic, odom_topic, odom_frame, base_frame)
     skipped = []

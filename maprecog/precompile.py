@@ -1,10 +1,11 @@
 """Compile the kernels of a run on two processes at once when numba's cache is empty.
 
-A first ``maprecog run`` spends most of its time compiling some forty kernels one
-after another: numba compiles under a process-wide lock, so a second thread
-cannot help, but a second process can. It compiles the same kernels into the
-same on-disk cache (``cache=True``), working from the other end of the list,
-and the run then loads what it compiled. With a warm cache nothing is started.
+A first run (``maprecog run``, any ``Recogniser``) spends most of its time
+compiling some forty kernels one after another: numba compiles under a
+process-wide lock, so a second thread cannot help, but a second process can.
+It compiles the same kernels into the same on-disk cache (``cache=True``),
+working from the other end of the list, and the run then loads what it
+compiled. With a warm cache nothing is started.
 
 The list (``kernel_signatures.SIGNATURES``) holds the signatures a run of each
 laser model compiles, in the order the run needs them; a kernel missing from it
@@ -95,9 +96,7 @@ def compile_kernels(laser_model_type: str, processes: int = 0) -> CompileReport:
     if numba.config.DISABLE_JIT or not entries or not _compile(entries[0]):
         return CompileReport(False, 1 if entries else 0, 0)
     if processes < 2:
-        for entry in entries[1:]:
-            _compile(entry)
-        return CompileReport(True, len(entries), 0)
+        return CompileReport(True, 1, 0)
     context = multiprocessing.get_context("spawn")
     lock = context.Lock()
     front, back = context.Value("i", 1, lock=False), context.Value("i", len(entries), lock=False)

@@ -26,6 +26,7 @@ from maprecog.errors import MaprecogError, ScanLogError
 from maprecog.grid import OccupancyGrid
 from maprecog.io.csvlog import TruncatedRowError
 from maprecog.kernels.motion import angle_diff
+from maprecog.precompile import compile_kernels
 from maprecog.scans import Scan
 
 
@@ -137,6 +138,9 @@ class Recogniser:
             self.chunk_pool.shutdown(wait=True)
 
     def _start(self, scan: Scan) -> None:
+        # A cold numba cache is filled on two processes (threads > 1) before the
+        # first update; the first scan has been read, so bad input failed already.
+        compile_kernels(self.params.amcl.laser_model_type, processes=self.params.threads)
         self.geometry = scan.geometry
         if scan.geometry.laser_pose is not None:
             # The source recorded where the laser sits (a bag's /tf_static): that wins.

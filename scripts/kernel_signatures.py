@@ -1,7 +1,7 @@
 """Write maprecog/kernel_signatures.py: the kernel signatures a run of each laser model compiles.
 
 Each laser model is run on the bundled study log (``maprecog.recognise`` with
-the default parameters) in a fresh interpreter with an empty numba cache; the
+the default parameters, on one thread) in a fresh interpreter with an empty numba cache; the
 kernels compiled are listed in the order they were finished (a helper before
 the kernel calling it), the default model's first.
 ``tests/test_precompile.py`` checks that the file still matches what a run compiles.
@@ -55,7 +55,8 @@ from maprecog.config import AmclParams, RunParams
 from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans
 from maprecog.recognise import recognise
-params = RunParams(amcl=AmclParams(laser_model_type=sys.argv[1]))
+# One thread: no helper process compiles what this one should record.
+params = RunParams(amcl=AmclParams(laser_model_type=sys.argv[1]), threads=1)
 recognise(read_maps(["maps/"]), open_scans("scans/study.csv"), params)
 print(json.dumps(compiled), file=sys.stderr)
 """

@@ -127,6 +127,7 @@ class BeamSelection:
     sensor_max: float  # the scan's own range_max (float32)
     laser_x: float
     laser_y: float
+    beams: int  # ranges in a scan of the geometry
 
     @classmethod
     def of(cls, geometry: ScanGeometry, params: AmclParams) -> BeamSelection:
@@ -157,26 +158,27 @@ class BeamSelection:
             sensor_max=geometry.range_max,
             laser_x=lx,
             laser_y=ly,
+            beams=geometry.n_beams,
         )
 
     def frame(self, ranges: np.ndarray) -> LaserFrame:
         """One scan: its selected ranges (float32, as a LaserScan holds them), valid endpoints."""
-        picked = np.asarray(ranges, dtype=np.float32)[self.index].astype(np.float64)
-        with np.errstate(invalid="ignore"):
-            valid = (
-                np.isfinite(picked)
-                & (picked > self.range_min)
-                & (picked < self.sensor_max)
-                & (picked < self.range_max)
-            )
-        r = picked[valid]
+        ranges = np.asarray(ranges, dtype=np.float32)
+        if ranges.shape != (self.beams,):
+            raise ValueError(f"the scan has {ranges.size} ranges, its geometry {self.beams}")
+        size = self.index.size
+        picked, valid_x, valid_y = np.empty(size), np.empty(size), np.empty(size)
+        count = sensor.scan_endpoints(
+            ranges, self.index, self.range_min, self.sensor_max, self.range_max,
+            self.laser_x, self.laser_y, self.cos_base, self.sin_base, picked, valid_x, valid_y,
+        )  # fmt: skip
         return LaserFrame(
-            valid_x=np.ascontiguousarray(self.laser_x + r * self.cos_base[valid]),
-            valid_y=np.ascontiguousarray(self.laser_y + r * self.sin_base[valid]),
+            valid_x=valid_x[:count],
+            valid_y=valid_y[:count],
             bearings=self.bearings,
             cos_b=self.cos_b,
             sin_b=self.sin_b,
-            ranges=np.ascontiguousarray(np.where(valid, picked, self.range_max)),
+            ranges=picked,
             range_max=self.range_max,
         )
 

@@ -69,8 +69,8 @@ class MapBelief:
     def update(self, log_likelihoods: np.ndarray) -> np.ndarray:
         """Multiply by the likelihoods and normalise; return the probabilities."""
         values = self.log_belief + np.asarray(log_likelihoods, dtype=np.float64)
-        top = np.max(values)
-        self.log_belief = values - (top + math.log(float(np.sum(np.exp(values - top)))))
+        top = values.max()
+        self.log_belief = values - (top + math.log(float(np.exp(values - top).sum())))
         return self.probabilities
 
     @property
@@ -117,7 +117,7 @@ class BeliefTracker:
             probs = self.belief.update(log_likelihoods)
         else:
             probs = self.belief.probabilities
-        best = int(np.argmax(probs))
+        best = int(probs.argmax())
         if fits[best] >= self.min_fit:
             self._explained = self._explained + 1 if best == self._leader else 1
             self._leader = best

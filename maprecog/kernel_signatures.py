@@ -78,6 +78,12 @@ SIGNATURES = (
     ),
     (
         "likelihood_field,likelihood_field_prob,beam",
+        "maprecog.kernels.sensor",
+        "scan_endpoints",
+        "(float32[::1], int64[::1], float64, float64, float64, float64, float64, float64[::1], float64[::1], float64[::1], float64[::1], float64[::1])",
+    ),
+    (
+        "likelihood_field,likelihood_field_prob,beam",
         "maprecog.kernels.trig",
         "cos_sin",
         "(float64[::1], int64, float64[::1], float64[::1])",

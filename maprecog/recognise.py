@@ -185,6 +185,12 @@ class Recogniser:
                 "scan geometry changed in the middle of the log (angles, limits or beam count)",
                 line=scan.line,
             )
+        if np.shape(scan.ranges) != (scan.geometry.n_beams,):
+            raise ScanLogError(
+                f"the scan has {np.size(scan.ranges)} ranges where its geometry has "
+                f"{scan.geometry.n_beams} beams",
+                line=scan.line,
+            )
         index = self.scans
         self.scans += 1
         # Odometry at 1e-9 m / rad: a pose that went through a quaternion (a bag)

@@ -5,12 +5,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from maprecog.amcl import BeamSelection, LaserFrame
-from maprecog.config import AmclParams
-from maprecog.scans import ScanGeometry
+from maprecog.config import AmclParams, RunParams
+from maprecog.errors import ScanLogError
+from maprecog.grid import OccupancyGrid
+from maprecog.recognise import Recogniser
+from maprecog.scans import Scan, ScanGeometry
 
 RANGE_MIN, RANGE_MAX = 0.1, 30.0
 
@@ -88,3 +92,21 @@ def test_one_selection_prepares_every_scan_of_a_run_as_a_fresh_build_would():
         for name in ("valid_x", "valid_y", "bearings", "cos_b", "sin_b", "ranges"):
             np.testing.assert_array_equal(getattr(shared, name), getattr(fresh, name))
         assert shared.range_max == fresh.range_max
+
+
+def test_a_scan_with_more_or_fewer_ranges_than_its_geometry_is_refused_with_its_line():
+    geometry = ScanGeometry(-math.pi / 2, math.pi / 180, RANGE_MIN, RANGE_MAX, 181)
+    cells = np.zeros((40, 40), dtype=np.int8)
+    cells[0, :] = 100
+    grid = OccupancyGrid("room", cells, 0.05, (0.0, 0.0, 0.0))
+    recogniser = Recogniser([grid], RunParams(threads=1))
+    try:
+        recogniser.feed(Scan(0.0, (0.0, 0.0, 0.0), geometry, np.full(181, 1.0), line=2))
+        for size in (180, 182):
+            scan = Scan(1.0, (1.0, 0.0, 0.0), geometry, np.full(size, 1.0), line=3)
+            with pytest.raises(ScanLogError, match=f"has {size} ranges where its geometry has 181"):
+                recogniser.feed(scan)
+    finally:
+        recogniser.close()
+    with pytest.raises(ValueError, match="180 ranges"):
+        BeamSelection.of(geometry, AmclParams()).frame(np.full(180, 1.0))

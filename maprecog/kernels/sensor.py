@@ -53,6 +53,31 @@ def padded_cells(table: np.ndarray, off_map) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
+def scan_endpoints(
+    ranges, index, range_min, sensor_max, range_max, laser_x, laser_y, cos_base, sin_base,
+    picked, valid_x, valid_y,
+):  # fmt: skip
+    """Prepare one scan: the selected beams' ranges and the valid ones' endpoints; how many.
+
+    ``ranges`` (float32, as a LaserScan holds them) is read at ``index``. A beam
+    is valid when finite, above ``range_min`` and below both ``sensor_max`` and
+    ``range_max``; its endpoint (m, base frame) goes to ``valid_x``/``valid_y``
+    in beam order, and ``picked`` gets its range (range_max for the others).
+    """
+    count = 0
+    for k in range(index.size):
+        r = np.float64(ranges[index[k]])
+        if math.isfinite(r) and r > range_min and r < sensor_max and r < range_max:
+            valid_x[count] = laser_x + r * cos_base[k]
+            valid_y[count] = laser_y + r * sin_base[k]
+            picked[k] = r
+            count += 1
+        else:
+            picked[k] = range_max
+    return count
+
+
+@njit(cache=True, nogil=True)
 def endpoint_cells(x0, y0, c, s, bx, by, width, height, out):
     """``out[i]``: the cell of beam i's endpoint seen from (x0, y0) (cells) with heading
     cos ``c``, sin ``s``, as ``row * width + column``; ``width * height`` off the map.

@@ -305,14 +305,26 @@ class _Bar:
         self.bar.update(1)
 
 
+def _compiling(frame) -> bool:
+    """True if the code running (or any caller of it) is numba's or llvmlite's."""
+    while frame is not None:
+        if frame.f_globals.get("__name__", "").partition(".")[0] in ("numba", "llvmlite"):
+            return True
+        frame = frame.f_back
+    return False
+
+
 @contextlib.contextmanager
 def interrupt_requests():
     """A callable that tells whether Ctrl-C (SIGINT) was pressed since the block began.
 
-    The handler still raises KeyboardInterrupt, to break a blocking read of a
-    stream, but also records the request, so the run ends as interrupted even if
-    that exception is lost on its way up (a streaming test once saw a run end at
-    EOF instead). Outside the main thread, where no handler can be installed,
+    The handler records the request, so the run ends as interrupted even if the
+    exception is lost on its way up (a streaming test once saw a run end at EOF
+    instead), and raises KeyboardInterrupt to break a blocking read of a stream.
+    It does not raise while numba compiles (a cold cache): there the exception
+    would land in a callback of llvmlite's, which prints it as a traceback and
+    drops it; the run then ends after the scan it is on. A second Ctrl-C raises
+    anyway. Outside the main thread, where no handler can be installed,
     Python's default stays.
     """
     pressed = threading.Event()
@@ -321,8 +333,10 @@ def interrupt_requests():
         return
 
     def on_sigint(signum, frame):
+        again = pressed.is_set()
         pressed.set()
-        raise KeyboardInterrupt
+        if again or not _compiling(frame):
+            raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGINT, on_sigint)
     try:

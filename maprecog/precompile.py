@@ -18,6 +18,7 @@ import importlib
 import multiprocessing
 import os
 import signal
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numba
@@ -34,6 +35,7 @@ class CompileReport:
     cold: bool
     here: int
     helper: int
+    stopped: bool = False  # a stop was requested before the list was done
 
 
 def kernel_entries(laser_model_type: str) -> list[tuple[str, str, str]]:
@@ -81,22 +83,31 @@ def _take_from_back(entries, front, back, lock, done) -> None:
             done.value += 1
 
 
-def compile_kernels(laser_model_type: str, processes: int = 0) -> CompileReport:
+def compile_kernels(
+    laser_model_type: str, processes: int = 0, stop_requested: Callable[[], bool] | None = None
+) -> CompileReport:
     """Make the kernels of a run of this laser model ready, on two processes if the cache is cold.
 
-    The first entry is compiled (or loaded) here; if it was not in the cache, a
-    helper process takes entries from the back of the list while this one takes
-    them from the front, and this returns once the helper has stopped. With a
-    warm cache, one CPU or ``processes=1`` (0: two if there are two CPUs), or
-    numba's JIT disabled, nothing else starts and the kernels load when first
-    called, as usual.
+    The first entry is compiled (or loaded) here; if it was not in the cache,
+    the rest are compiled before this returns: with two processes (``processes``
+    0: two if there are two CPUs), a helper process takes entries from the back
+    of the list while this one takes them from the front. With a warm cache, or
+    numba's JIT disabled, nothing more is done and the kernels load when first
+    called, as usual. ``stop_requested`` is asked before each entry: once it
+    says yes, no entry is started (the helper ends the one it is on) and the
+    report says ``stopped``.
     """
+    requested = stop_requested or (lambda: False)
     entries = kernel_entries(laser_model_type)
     processes = processes or min(2, os.cpu_count() or 1)
     if numba.config.DISABLE_JIT or not entries or not _compile(entries[0]):
         return CompileReport(False, 1 if entries else 0, 0)
     if processes < 2:
-        return CompileReport(True, 1, 0)
+        for here, entry in enumerate(entries[1:], start=1):
+            if requested():
+                return CompileReport(True, here, 0, stopped=True)
+            _compile(entry)
+        return CompileReport(True, len(entries), 0)
     context = multiprocessing.get_context("spawn")
     lock = context.Lock()
     front, back = context.Value("i", 1, lock=False), context.Value("i", len(entries), lock=False)
@@ -106,8 +117,12 @@ def compile_kernels(laser_model_type: str, processes: int = 0) -> CompileReport:
     )
     helper.start()
     here = 1
+    stopped = False
     while True:
         with lock:
+            stopped = requested()
+            if stopped:
+                back.value = front.value  # the helper takes nothing more
             if front.value >= back.value:
                 break
             index = front.value
@@ -115,4 +130,4 @@ def compile_kernels(laser_model_type: str, processes: int = 0) -> CompileReport:
         _compile(entries[index])
         here += 1
     helper.join()
-    return CompileReport(True, here, done.value)
+    return CompileReport(True, here, done.value, stopped)

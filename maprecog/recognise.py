@@ -104,9 +104,18 @@ class Recogniser:
     """Stateful recognition, fed one scan at a time (online use) or a whole stream."""
 
     def __init__(
-        self, grids: list[OccupancyGrid], params: RunParams, keep_history: bool = True
+        self,
+        grids: list[OccupancyGrid],
+        params: RunParams,
+        keep_history: bool = True,
+        stop_requested: Callable[[], bool] | None = None,
     ) -> None:
-        """``keep_history`` False keeps no per-update records (bounded memory on long streams)."""
+        """``keep_history`` False keeps no per-update records (bounded memory on long streams).
+
+        ``stop_requested`` (Ctrl-C, in the CLI) is asked while the kernels compile
+        at the first scan: a yes ends the compile, and that scan is not used.
+        """
+        self.stop_requested = stop_requested
         if not grids:
             raise MaprecogError("no candidate maps given")
         self.grids = grids
@@ -137,10 +146,15 @@ class Recogniser:
         if self.chunk_pool is not None:
             self.chunk_pool.shutdown(wait=True)
 
-    def _start(self, scan: Scan) -> None:
+    def _start(self, scan: Scan) -> bool:
+        """Build the filters at the first scan; False if a stop came while the kernels compiled."""
         # A cold numba cache is filled on two processes (threads > 1) before the
         # first update; the first scan has been read, so bad input failed already.
-        compile_kernels(self.params.amcl.laser_model_type, processes=self.params.threads)
+        report = compile_kernels(
+            self.params.amcl.laser_model_type, self.params.threads, self.stop_requested
+        )
+        if report.stopped:
+            return False
         self.geometry = scan.geometry
         if scan.geometry.laser_pose is not None:
             # The source recorded where the laser sits (a bag's /tf_static): that wins.
@@ -161,6 +175,7 @@ class Recogniser:
                 zip(self.grids, seeds, strict=True),
             )
         )
+        return True
 
     def _share_cores(self) -> None:
         """Let a filter split its loops over the cores only if it has more than its share.
@@ -179,7 +194,8 @@ class Recogniser:
     def feed(self, scan: Scan) -> StepRecord | None:
         """Process one scan; return the step record if it triggered a filter update."""
         if self.filters is None:
-            self._start(scan)
+            if not self._start(scan):
+                return None
         elif scan.geometry != self.geometry:
             raise ScanLogError(
                 "scan geometry changed in the middle of the log (angles, limits or beam count)",
@@ -298,10 +314,13 @@ class Recogniser:
     def decided_at(self) -> int | None:
         return self.tracker.decided_at
 
-    def observations(self) -> list[str]:
-        """Warnings about the input the run could not help: no motion, no returns."""
+    def observations(self, interrupted: bool = False) -> list[str]:
+        """Warnings about the input the run could not help: no motion, no returns.
+
+        A run stopped early (``interrupted``) is not said to have lacked motion.
+        """
         notes = []
-        if self.scans and self.updates <= 1:
+        if self.scans and self.updates <= 1 and not interrupted:
             a = self.params.amcl
             notes.append(
                 f"the robot never moved more than update_min_d = {a.update_min_d} m or turned "
@@ -372,7 +391,7 @@ def recognise(
     even if the KeyboardInterrupt never reached this loop.
     """
     requested = stop_requested or (lambda: False)
-    recogniser = Recogniser(grids, params or RunParams(), keep_history)
+    recogniser = Recogniser(grids, params or RunParams(), keep_history, requested)
     interrupted = False
     warnings = []
     try:
@@ -389,7 +408,8 @@ def recognise(
     finally:
         recogniser.close()
     interrupted = interrupted or requested()
-    return recogniser.result(interrupted=interrupted, warnings=warnings + recogniser.observations())
+    notes = recogniser.observations(interrupted)
+    return recogniser.result(interrupted=interrupted, warnings=warnings + notes)
 
 
 @dataclass(frozen=True)

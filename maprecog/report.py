@@ -95,6 +95,9 @@ def format_text(result: Recognition) -> str:
         lines.append(f"{rank:>4}  {name:<{width}}  {b:.4f}")
     if result.decided:
         verdict = f"decided on {result.winner} after {result.steps} filter updates"
+    elif result.interrupted:
+        plural = "" if result.updates == 1 else "s"
+        verdict = f"undecided when stopped, after {result.updates} filter update{plural}"
     elif result.updates <= 1:
         verdict = "undecided: the robot never moved far enough for a second filter update"
     else:

@@ -143,3 +143,26 @@ def test_kernel_entries_keep_the_table_order_for_one_model():
     everything = [(m, f, s) for _, m, f, s in SIGNATURES]
     assert beam == [e for e in everything if e in beam]
     assert ("maprecog.kernels.sensor", "likelihood_field_steered") not in {e[:2] for e in beam}
+
+
+STOPPED = COLD_THEN_WARM.replace(
+    """    report = precompile.compile_kernels("likelihood_field")""",
+    """    report = precompile.compile_kernels(
+        "likelihood_field", int(sys.argv[1]), stop_requested=lambda: True
+    )
+    print(json.dumps([report.cold, report.here, report.helper, report.stopped]))
+    raise SystemExit""",
+)
+
+
+@pytest.mark.parametrize("processes", ["1", "2"])
+def test_a_stop_requested_during_a_cold_compile_starts_no_further_entry(tmp_path, processes):
+    """Ctrl-C on a cold cache must not wait for the whole list (the run then ends at once)."""
+    script = tmp_path / "stopped.py"
+    script.write_text(STOPPED)
+    run = [f"import runpy, sys; sys.argv[1:] = [{processes!r}]; "
+           f"runpy.run_path({str(script)!r}, run_name='__main__')"]  # fmt: skip
+    cold, here, helper, stopped = json.loads(_python(*run, cache_dir=str(tmp_path / "cache")))
+    assert cold and stopped
+    assert here == 1  # the probe only
+    assert helper <= 1  # the helper ends the entry it is on, and takes no other

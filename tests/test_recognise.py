@@ -17,6 +17,7 @@ from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans
 from maprecog.kernels import sensor
 from maprecog.recognise import Recogniser, recognise
+from maprecog.report import format_text
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -245,3 +246,13 @@ def test_a_recorded_stop_request_ends_the_run_as_interrupted():
     assert len(seen) == 5 < len(scans)
     whole = recognise(grids, iter(scans), params, stop_requested=lambda: False)
     assert not whole.interrupted
+
+
+def test_a_run_stopped_early_is_reported_as_stopped_not_as_one_that_never_moved():
+    scans = open_scans(REPO / "scans" / "study.csv")
+    result = recognise(read_maps([REPO / "maps"]), scans, RunParams(), stop_requested=lambda: True)
+    assert result.interrupted and result.updates == 1 and not result.decided
+    assert result.warnings == []
+    text = format_text(result)
+    assert "undecided when stopped, after 1 filter update (1 scans read)" in text
+    assert "never moved" not in text

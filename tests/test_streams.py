@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 MAPS = str(REPO / "maps")
 ROWS = [
@@ -107,3 +109,24 @@ def test_a_garbled_row_in_a_live_stream_is_skipped_with_a_warning():
     doc = json.loads(proc.stdout)
     assert doc["winner"] == "study"
     assert any("skipped 1 garbled row" in w and "<stdin>:6:" in w for w in doc["warnings"])
+
+
+def test_ctrl_c_while_numba_compiles_is_noted_and_a_second_one_raises():
+    """Raised inside numba, KeyboardInterrupt would reach a callback of llvmlite's, which
+    prints it as a traceback and drops it; the handler notes the first instead."""
+    from maprecog_cli.options import interrupt_requests
+
+    compiler = {"__name__": "numba.core.compiler"}
+    exec("import sys\ndef frame():\n    return sys._getframe()", compiler)
+    inside_numba = compiler["frame"]()
+    with interrupt_requests() as pressed:
+        handler = signal.getsignal(signal.SIGINT)
+        handler(signal.SIGINT, inside_numba)
+        assert pressed()
+        with pytest.raises(KeyboardInterrupt):
+            handler(signal.SIGINT, inside_numba)
+    with interrupt_requests() as pressed:
+        handler = signal.getsignal(signal.SIGINT)
+        with pytest.raises(KeyboardInterrupt):
+            handler(signal.SIGINT, sys._getframe())
+        assert pressed()

@@ -292,7 +292,7 @@ class Recogniser:
             step=self.tracker.updates,
             stamp=float(scan.stamp),
             scan_index=index,
-            beliefs={n: float(p) for n, p in zip(self.names, probs, strict=True)},
+            beliefs=dict(zip(self.names, probs.tolist(), strict=True)),
             maps=per_map,
             blind=blind,
         )

@@ -308,7 +308,8 @@ class _Bar:
 def _compiling(frame) -> bool:
     """True if the code running (or any caller of it) is numba's or llvmlite's."""
     while frame is not None:
-        if frame.f_globals.get("__name__", "").partition(".")[0] in ("numba", "llvmlite"):
+        module = frame.f_globals.get("__name__") or ""
+        if module.partition(".")[0] in ("numba", "llvmlite"):
             return True
         frame = frame.f_back
     return False

@@ -193,18 +193,18 @@ class Recogniser:
 
     def feed(self, scan: Scan) -> StepRecord | None:
         """Process one scan; return the step record if it triggered a filter update."""
+        if np.shape(scan.ranges) != (scan.geometry.n_beams,):
+            raise ScanLogError(
+                f"the scan has {np.size(scan.ranges)} ranges where its geometry has "
+                f"{scan.geometry.n_beams} beams",
+                line=scan.line,
+            )
         if self.filters is None:
             if not self._start(scan):
                 return None
         elif scan.geometry != self.geometry:
             raise ScanLogError(
                 "scan geometry changed in the middle of the log (angles, limits or beam count)",
-                line=scan.line,
-            )
-        if np.shape(scan.ranges) != (scan.geometry.n_beams,):
-            raise ScanLogError(
-                f"the scan has {np.size(scan.ranges)} ranges where its geometry has "
-                f"{scan.geometry.n_beams} beams",
                 line=scan.line,
             )
         index = self.scans

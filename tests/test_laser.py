@@ -101,6 +101,9 @@ def test_a_scan_with_more_or_fewer_ranges_than_its_geometry_is_refused_with_its_
     grid = OccupancyGrid("room", cells, 0.05, (0.0, 0.0, 0.0))
     recogniser = Recogniser([grid], RunParams(threads=1))
     try:
+        with pytest.raises(ScanLogError, match="has 180 ranges"):
+            recogniser.feed(Scan(0.0, (0.0, 0.0, 0.0), geometry, np.full(180, 1.0), line=2))
+        assert recogniser.filters is None  # refused before any filter was built
         recogniser.feed(Scan(0.0, (0.0, 0.0, 0.0), geometry, np.full(181, 1.0), line=2))
         for size in (180, 182):
             scan = Scan(1.0, (1.0, 0.0, 0.0), geometry, np.full(size, 1.0), line=3)

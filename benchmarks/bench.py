@@ -78,7 +78,7 @@ class Settings:
     def make(cls, quick: bool) -> Settings:
         if quick:
             return cls(2, 8, (500, 2000, 5000, 20000), 50_000, 3, 5, 10, 1, 1)
-        return cls(5, 40, (500, 2000, 5000, 20000), 200_000, 15, 25, 46, 2, 3)
+        return cls(5, 40, (500, 2000, 5000, 20000), 200_000, 15, 25, 46, 6, 3)
 
 
 @dataclass(frozen=True)

@@ -316,7 +316,8 @@ class MapFilter:
         """
         p = self.params
         flat = dist.ravel()
-        ranks, distances = field.distinct_values(flat, KEYED_DISTANCES_MOST)
+        ranks, distinct_bits = field.distinct_values(flat.view(np.uint32), KEYED_DISTANCES_MOST)
+        distances = distinct_bits.view(np.float32)
         if distances.size == 0:  # a field finer than max_dist / 256 cells: sort instead
             distances, ranks = np.unique(flat, return_inverse=True)
         rows = distances.reshape(1, -1)

@@ -4,12 +4,13 @@ A first run (``maprecog run``, any ``Recogniser``) spends most of its time
 compiling some forty kernels one after another: numba compiles under a
 process-wide lock, so a second thread cannot help, but a second process can.
 It compiles the same kernels into the same on-disk cache (``cache=True``),
-working from the other end of the list, and the run then loads what it
-compiled. With a warm cache nothing is started.
+taking the next kernel of the list in turn with this one, and the run then
+loads what it compiled. With a warm cache nothing is started.
 
 The list (``kernel_signatures.SIGNATURES``) holds the signatures a run of each
-laser model compiles, in the order the run needs them; a kernel missing from it
-still compiles on demand, as without this module.
+laser model compiles, in the order the run needs them, with the time each took
+to compile; a kernel missing from it still compiles on demand, as without this
+module.
 """
 
 from __future__ import annotations
@@ -42,9 +43,26 @@ def kernel_entries(laser_model_type: str) -> list[tuple[str, str, str]]:
     """(module, function, signature) of the kernels a run of this laser model compiles, in order."""
     return [
         (module, function, signature)
-        for models, module, function, signature in SIGNATURES
+        for models, module, function, signature, _ in SIGNATURES
         if laser_model_type in models.split(",")
     ]
+
+
+def compile_order(laser_model_type: str) -> list[tuple[str, str, str]]:
+    """The entries as a cold start compiles them: the first (the cache probe), then the
+    others by their listed compile time, longest first.
+
+    Both processes take the next entry in this order, so the last ones are
+    short and neither waits long for the other at the end. A kernel compiles
+    its helpers with it; their own entries, later, find them done.
+    """
+    seconds = {
+        (module, function, signature): took
+        for models, module, function, signature, took in SIGNATURES
+        if laser_model_type in models.split(",")
+    }
+    entries = kernel_entries(laser_model_type)
+    return entries[:1] + sorted(entries[1:], key=lambda entry: -seconds[entry])
 
 
 def _compile(entry: tuple[str, str, str]) -> bool:
@@ -66,18 +84,34 @@ def _compile(entry: tuple[str, str, str]) -> bool:
     return sum(dispatcher.stats.cache_misses.values()) > misses
 
 
-def _take_from_back(entries, front, back, lock, done) -> None:
-    """The helper process: compile entries from the back until it meets the caller.
+def _never_cached(entry: tuple[str, str, str]) -> bool:
+    """True if numba's cache has no index file for this entry's kernel: nothing of it is cached.
+
+    Then the helper can start at once instead of after this entry's compile
+    (about a second: the helper's own start-up overlaps it). The index's place
+    is numba's internal; if it cannot be found, the entry is compiled first, as
+    when an index exists (an index may still lack this signature).
+    """
+    module, function, _ = entry
+    try:
+        dispatcher = getattr(importlib.import_module(module), function)
+        return not os.path.exists(dispatcher._cache._cache_file._index_path)
+    except Exception:
+        return False
+
+
+def _take_next(entries, cursor, lock, done) -> None:
+    """The helper process: compile the next entry until none is left.
 
     Ctrl-C is the caller's to handle.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     while True:
         with lock:
-            if back.value <= front.value:
+            if cursor.value >= len(entries):
                 return
-            back.value -= 1
-            index = back.value
+            index = cursor.value
+            cursor.value += 1
         _compile(entries[index])
         with lock:
             done.value += 1
@@ -90,43 +124,48 @@ def compile_kernels(
 
     The first entry is compiled (or loaded) here; if it was not in the cache,
     the rest are compiled before this returns: with two processes (``processes``
-    0: two if there are two CPUs), a helper process takes entries from the back
-    of the list while this one takes them from the front. With a warm cache, or
+    0: two if there are two CPUs), a helper process and this one take the next
+    entry of :func:`compile_order` in turn. When the cache holds nothing of the
+    first entry's kernel, the helper starts before it. With a warm cache, or
     numba's JIT disabled, nothing more is done and the kernels load when first
     called, as usual. ``stop_requested`` is asked before each entry: once it
     says yes, no entry is started (the helper ends the one it is on) and the
     report says ``stopped``.
     """
     requested = stop_requested or (lambda: False)
-    entries = kernel_entries(laser_model_type)
+    entries = compile_order(laser_model_type)
     processes = processes or min(2, os.cpu_count() or 1)
-    if numba.config.DISABLE_JIT or not entries or not _compile(entries[0]):
-        return CompileReport(False, 1 if entries else 0, 0)
+    if numba.config.DISABLE_JIT or not entries:
+        return CompileReport(False, 0, 0)
+    first = 0  # the first entry this process takes
+    if processes < 2 or not _never_cached(entries[0]):
+        if not _compile(entries[0]):
+            return CompileReport(False, 1, 0)
+        first = 1
     if processes < 2:
         for here, entry in enumerate(entries[1:], start=1):
             if requested():
                 return CompileReport(True, here, 0, stopped=True)
             _compile(entry)
         return CompileReport(True, len(entries), 0)
+    if requested():
+        return CompileReport(True, first, 0, stopped=True)
     context = multiprocessing.get_context("spawn")
     lock = context.Lock()
-    front, back = context.Value("i", 1, lock=False), context.Value("i", len(entries), lock=False)
+    cursor = context.Value("i", first, lock=False)
     done = context.Value("i", 0, lock=False)
-    helper = context.Process(
-        target=_take_from_back, args=(entries, front, back, lock, done), daemon=True
-    )
+    helper = context.Process(target=_take_next, args=(entries, cursor, lock, done), daemon=True)
     helper.start()
-    here = 1
-    stopped = False
+    here = first
     while True:
         with lock:
             stopped = requested()
             if stopped:
-                back.value = front.value  # the helper takes nothing more
-            if front.value >= back.value:
+                cursor.value = len(entries)  # the helper takes nothing more
+            if cursor.value >= len(entries):
                 break
-            index = front.value
-            front.value += 1
+            index = cursor.value
+            cursor.value += 1
         _compile(entries[index])
         here += 1
     helper.join()

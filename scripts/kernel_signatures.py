@@ -26,7 +26,7 @@ LASER_MODELS = ("likelihood_field", "likelihood_field_prob", "beam")
 
 # Run in a child: record every maprecog kernel numba compiles, as (module, function, signature).
 RECORDER = r"""
-import json, sys
+import json, sys, time
 from numba.core import event, types
 
 def text(t):
@@ -39,31 +39,38 @@ def text(t):
 compiled = []
 
 class Recorder(event.Listener):
+    def __init__(self):
+        self.started = []
+
     def on_start(self, ev):
-        pass
+        self.started.append(time.perf_counter())
 
     def on_end(self, ev):
+        seconds = time.perf_counter() - self.started.pop()
         dispatcher = ev.data["dispatcher"]
         module = dispatcher.py_func.__module__
         if module.startswith("maprecog.kernels."):
             args = [text(t) for t in ev.data["args"]]
             sig = "(" + ", ".join(args) + ("," if len(args) == 1 else "") + ")"
-            compiled.append((module, dispatcher.py_func.__name__, sig))
+            compiled.append((module, dispatcher.py_func.__name__, sig, round(seconds, 2)))
 
 event.register("numba:compile", Recorder())
+import maprecog.precompile
+maprecog.precompile.SIGNATURES = ()  # compile as the run calls, not in the old list's order
 from maprecog.config import AmclParams, RunParams
 from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans
 from maprecog.recognise import recognise
-# One thread: no helper process compiles what this one should record.
+# One thread: no helper process would compile what this one should record.
 params = RunParams(amcl=AmclParams(laser_model_type=sys.argv[1]), threads=1)
 recognise(read_maps(["maps/"]), open_scans("scans/study.csv"), params)
 print(json.dumps(compiled), file=sys.stderr)
 """
 
 
-def compiled_by(model: str) -> list[tuple[str, str, str]]:
-    """The kernels a cold run of ``model`` compiles, in the order they were finished."""
+def compiled_by(model: str) -> list[tuple[str, str, str, float]]:
+    """The kernels a cold run of ``model`` compiles, in the order they were finished:
+    (module, function, signature, seconds of its compile)."""
     with tempfile.TemporaryDirectory() as cache:
         done = subprocess.run(
             [sys.executable, "-c", RECORDER, model],
@@ -86,22 +93,29 @@ def has_text(signature: str) -> bool:
     return True
 
 
-def table_text(runs: dict[str, list[tuple[str, str, str]]]) -> str:
-    order: list[tuple[str, str, str]] = []
+def table_text(runs: dict[str, list[tuple[str, str, str, float]]]) -> str:
+    seconds: dict[tuple[str, str, str], float] = {}
     for entries in runs.values():
-        order.extend(e for e in entries if e not in order and has_text(e[2]))
+        for *entry, took in entries:
+            if has_text(entry[2]):
+                seconds.setdefault(tuple(entry), took)
     lines = [
         '"""Kernel signatures a run of each laser model compiles, in the order it needs them.',
+        "",
+        "(laser models, module, kernel, signature, seconds its compile took when written).",
         "",
         "Written by scripts/kernel_signatures.py; read by maprecog.precompile.",
         '"""',
         "",
         "SIGNATURES = (",
     ]
-    for entry in order:
-        models = ",".join(model for model, entries in runs.items() if entry in entries)
+    for entry, took in seconds.items():
+        models = ",".join(
+            model for model, entries in runs.items() if entry in {e[:3] for e in entries}
+        )
         lines.append("    (")
         lines.extend(f'        "{field}",' for field in (models, *entry))
+        lines.append(f"        {took},")
         lines.append("    ),")
     lines.append(")")
     return "\n".join(lines) + "\n"

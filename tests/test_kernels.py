@@ -74,13 +74,14 @@ def test_steered_likelihood_field_gives_both_terms_in_one_pass(key_type):
     st.integers(1, 6),
 )
 def test_distinct_values_rank_every_entry_by_its_bits(values, most):
-    ranks, distinct = field.distinct_values(values, most)
-    seen = list(dict.fromkeys(values.view(np.uint32).tolist()))  # bit patterns, first seen
+    bits = values.view(np.uint32)
+    ranks, distinct = field.distinct_values(bits, most)
+    seen = list(dict.fromkeys(bits.tolist()))  # bit patterns, first seen
     if len(seen) > most:
         assert distinct.size == 0
         return
-    assert distinct.view(np.uint32).tolist() == seen  # -0.0 and 0.0 are kept apart
-    assert distinct[ranks].view(np.uint32).tolist() == values.view(np.uint32).tolist()
+    assert distinct.tolist() == seen  # -0.0 and 0.0 are kept apart
+    assert distinct[ranks].tolist() == bits.tolist()
 
 
 @settings(max_examples=200, deadline=None)

@@ -37,8 +37,9 @@ def _python(code: str, *args: str, cache_dir: str | None = None) -> str:
 
 
 def test_every_listed_signature_names_a_kernel_and_parses():
-    for models, module, function, signature in SIGNATURES:
+    for models, module, function, signature, seconds in SIGNATURES:
         assert set(models.split(",")) <= set(LASER_MODELS)
+        assert seconds >= 0.0
         dispatcher = getattr(importlib.import_module(module), function)
         args, _ = sigutils.normalize_signature(signature)
         assert len(args) == dispatcher.py_func.__code__.co_argcount, (function, signature)
@@ -47,6 +48,7 @@ def test_every_listed_signature_names_a_kernel_and_parses():
 LOADED = r"""
 import importlib, json, pkgutil, sys
 from itertools import islice
+from numba.core import types
 from numba.core.registry import CPUDispatcher
 import maprecog.kernels
 from maprecog.config import AmclParams, RunParams
@@ -65,6 +67,10 @@ for info in pkgutil.iter_modules(maprecog.kernels.__path__):
     for name, obj in vars(module).items():
         if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == module.__name__:
             for sig in obj.signatures:
+                # A literal or tuple argument has no signature text: such a
+                # helper compiles inside its caller (on a cold cache, here too).
+                if any(isinstance(t, (types.Literal, types.BaseTuple)) for t in sig):
+                    continue
                 if (module.__name__, name, tuple(sig)) not in listed:
                     missing.append(f"{module.__name__}.{name}{sig}")
 print(json.dumps(missing))
@@ -76,7 +82,8 @@ def test_the_list_holds_every_kernel_a_run_calls(model):
     """A kernel whose argument types changed must be listed anew (scripts/kernel_signatures.py).
 
     With a warm cache only the kernels called from Python show; the helpers they
-    call are checked on a cold run of the default model below.
+    call are checked on a cold run of the default model below. A cold cache
+    shows helpers with literal arguments, which cannot be listed.
     """
     assert json.loads(_python(LOADED, model)) == []
 
@@ -87,7 +94,7 @@ def test_the_list_is_what_a_cold_run_of_the_default_model_compiles():
     )
     script = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(script)
-    compiled = {e for e in script.compiled_by("likelihood_field") if script.has_text(e[2])}
+    compiled = {e[:3] for e in script.compiled_by("likelihood_field") if script.has_text(e[2])}
     assert compiled == set(kernel_entries("likelihood_field"))
 
 
@@ -99,7 +106,7 @@ import json, sys
 import maprecog.precompile as precompile
 from maprecog.kernels import motion, resample, rng
 precompile.SIGNATURES = tuple(
-    ("likelihood_field", m, f, s)
+    ("likelihood_field", m, f, s, 0.1)
     for m, f, s in [
         ("maprecog.kernels.motion", "wrap_angle", "(float64,)"),
         ("maprecog.kernels.rng", "_mixed", "(uint64,)"),
@@ -140,7 +147,7 @@ def test_an_entry_older_than_its_kernel_is_skipped():
 
 def test_kernel_entries_keep_the_table_order_for_one_model():
     beam = kernel_entries("beam")
-    everything = [(m, f, s) for _, m, f, s in SIGNATURES]
+    everything = [(m, f, s) for _, m, f, s, _ in SIGNATURES]
     assert beam == [e for e in everything if e in beam]
     assert ("maprecog.kernels.sensor", "likelihood_field_steered") not in {e[:2] for e in beam}
 
@@ -164,5 +171,7 @@ def test_a_stop_requested_during_a_cold_compile_starts_no_further_entry(tmp_path
            f"runpy.run_path({str(script)!r}, run_name='__main__')"]  # fmt: skip
     cold, here, helper, stopped = json.loads(_python(*run, cache_dir=str(tmp_path / "cache")))
     assert cold and stopped
-    assert here == 1  # the probe only
+    # One process compiles the probe first; with two, the helper was to start
+    # before it (nothing of it is cached), so the stop came before either.
+    assert here == (1 if processes == "1" else 0)
     assert helper <= 1  # the helper ends the entry it is on, and takes no other

@@ -81,27 +81,30 @@ def distance_field(targets, resolution, max_dist):
 
 @njit(cache=True, nogil=True)
 def distinct_values(values, most):
-    """(ranks, distinct): each entry's rank among the distinct float32 ``values`` (1-D),
+    """(ranks, distinct): each entry's rank among the distinct uint32 ``values`` (1-D),
     in order of first appearance, and those values; an empty ``distinct`` if
     there are more than ``most`` of them.
 
     A distance field holds few distinct distances (sqrt of whole squared cell
     distances, capped), so a map's per-cell table can hold a small index into
-    a table of them. Values are told apart by their bits (an open-addressing
-    table), so equal distances get one rank and the ranking is exact.
+    a table of them. The caller passes the float32 distances' bits, so equal
+    distances get one rank and the ranking is exact (an open-addressing table).
+    The rank table is filled by a loop and the bits come in as uint32: ``np.full``
+    and ``view`` inside the kernel took 0.9 s of a cold start's compile.
     """
-    bits = values.view(np.uint32)
     size = 1
     while size < 2 * most:
         size *= 2
     mask = size - 1
     slot_value = np.empty(size, dtype=np.uint32)
-    slot_rank = np.full(size, -1, dtype=np.int32)
+    slot_rank = np.empty(size, dtype=np.int32)
+    for slot in range(size):
+        slot_rank[slot] = -1
     ranks = np.empty(values.shape[0], dtype=np.int32)
-    distinct = np.empty(most, dtype=np.float32)
+    distinct = np.empty(most, dtype=np.uint32)
     count = 0
     for i in range(values.shape[0]):
-        v = bits[i]
+        v = values[i]
         slot = int((np.uint64(v) * np.uint64(2654435761)) >> np.uint64(7)) & mask
         while slot_rank[slot] != -1 and slot_value[slot] != v:
             slot = (slot + 1) & mask
@@ -110,7 +113,7 @@ def distinct_values(values, most):
                 return ranks, distinct[:0]
             slot_value[slot] = v
             slot_rank[slot] = count
-            distinct[count] = values[i]
+            distinct[count] = v
             count += 1
         ranks[i] = slot_rank[slot]
     return ranks, distinct[:count]

@@ -14,11 +14,14 @@ carry over between machines where the absolute times do not. Sections:
    the likelihood-field kernel, which shows when the host puts both CPUs on one core)
 5. ``maprecog run`` as a process: cold vs warm numba cache, peak memory vs map size
 
+After the table, the project's performance targets that the run measured, each
+with its figure and whether it was met.
+
     python benchmarks/bench.py [--quick] [--only 1,3]
 
 Do not trust the figures while another job loads the machine: the header shows
 the load average at the start and the end. Benchmarks are not tests: nothing
-here asserts.
+here asserts, and a missed target does not change the exit status.
 """
 
 from __future__ import annotations
@@ -82,8 +85,18 @@ class Settings:
 
 
 @dataclass(frozen=True)
+class Target:
+    """A performance goal of the project, and this run's figure for it."""
+
+    goal: str
+    measured: str
+    met: bool
+
+
+@dataclass(frozen=True)
 class Row:
-    """One line of the table: a figure, the figure it is set against, and their ratio."""
+    """One line of the table: a figure, the figure it is set against, and their ratio;
+    and the targets its figures are judged by."""
 
     section: int
     benchmark: str
@@ -92,6 +105,7 @@ class Row:
     against: str
     ratio: str
     notes: str = ""
+    targets: tuple[Target, ...] = ()
 
 
 def log(message: str) -> None:
@@ -298,6 +312,11 @@ def full_update_rows(settings: Settings, building: Building) -> list[Row]:
             )
             continue
         theirs_ms = median_ms(theirs)
+        speed_up = theirs_ms / ours_ms
+        targets = ()
+        if particles >= 2000:
+            goal = f"beam-model update, N={particles:,} x 60 beams: >= 10x nav2"
+            targets = (Target(goal, f"{speed_up:.1f}x", speed_up >= 10.0),)
         nx, ny, _ = nav.pose()
         notes += f"; nav2 N={particles} (min=max), {nav2_beams} beams"
         notes += f", pose err {math.hypot(nx - truth[0], ny - truth[1]):.2f} m"
@@ -310,6 +329,7 @@ def full_update_rows(settings: Settings, building: Building) -> list[Row]:
                 f"nav2 {theirs_ms:.2f}",
                 ratio_text(theirs_ms, ours_ms, "nav2/maprecog"),
                 notes,
+                targets,
             )
         )
     return rows
@@ -387,8 +407,12 @@ def kernel_rows(settings: Settings, building: Building) -> list[Row]:
             size = f"{score.nbytes / 2**20:.2f} MiB" if side > 200 else f"{score.nbytes >> 10} KiB"
             notes = f"{n:,} particles x {MAX_BEAMS} beams, {settings.kernel_repeats} repeats"
             notes += f"; {cores_text(two_thread_cpu, sum(times[2]))}"
+            targets = ()
             if side > 200:
                 notes += "; 1 thread " + ratio_text(per[1], one_thread_ns[200], "the L2 case")
+            else:
+                goal = "likelihood-field kernel, 1 thread, field in L2: <= 2 ns per particle-beam"
+                targets = (Target(goal, f"{per[1]:.2f} ns", per[1] <= 2.0),)
             rows.append(
                 Row(
                     2,
@@ -398,6 +422,7 @@ def kernel_rows(settings: Settings, building: Building) -> list[Row]:
                     f"1 thread {per[1]:.2f}",
                     ratio_text(per[1], per[2], "speed-up"),
                     notes,
+                    targets,
                 )
             )
     rows.append(keyed_field_row(settings))
@@ -516,6 +541,13 @@ def likelihood_field_update_row(settings: Settings, building: Building) -> Row:
         "covariance, timed on twin filters that skip the map evidence (256 beam-model "
         "draws, which nav2 does not compute); sensor kernel alone "
         f"{median_ms(kernel):.2f} ms on 1 thread",
+        (
+            Target(
+                "likelihood-field update (AMCL part), N=5,000 x 60 beams, 1 thread: < 1.5 ms",
+                f"{ms['AMCL 1']:.2f} ms (2 threads {ms['AMCL 2']:.2f})",
+                ms["AMCL 1"] < 1.5,
+            ),
+        ),
     )
 
 
@@ -553,6 +585,10 @@ def resample_rows(settings: Settings, building: Building) -> list[Row]:
                 drawn = flt.n
             result[name] = (median_ms(times[1:]), drawn)
         (spread_ms, spread_n), (conv_ms, conv_n) = result["spread"], result["converged"]
+        targets = ()
+        if particles == 20_000:
+            goal = "resample + KLD, N=20,000 (spread cloud): < 1 ms"
+            targets = (Target(goal, f"{spread_ms:.3f} ms", spread_ms < 1.0),)
         notes = (
             f"drew {spread_n:,} (spread) / {conv_n:,} (converged); "
             f"{1e6 * spread_ms / spread_n:.1f} ns per drawn particle (spread)"
@@ -566,6 +602,7 @@ def resample_rows(settings: Settings, building: Building) -> list[Row]:
                 f"spread {spread_ms:.3f}",
                 ratio_text(spread_ms, conv_ms, "spread/converged"),
                 notes,
+                targets,
             )
         )
     return rows
@@ -687,6 +724,7 @@ def recognition_rows(settings: Settings) -> list[Row]:
             ),
         ]
     one_map_ms = None
+    per_map_ms = []
     for count in (1, 2, 4, 8, 16, 32):
         log(f"4: recognition step, {count} maps")
         picks = [bundled[i % len(bundled)] for i in range(count)]
@@ -704,6 +742,17 @@ def recognition_rows(settings: Settings) -> list[Row]:
         held = ms[2] - 0.5 * (busy_ms[2] - busy_ms[1])
         per_map = ms[1] / count
         one_map_ms = one_map_ms or per_map
+        per_map_ms.append(per_map)
+        targets = ()
+        if count == 8:
+            speed_up = ms[1] / ms[2]
+            targets = (
+                Target(
+                    "recognition step, 8 maps: 2 threads >= 1.8x 1 thread",
+                    f"{speed_up:.2f}x ({ms[1] / held:.2f}x at 1 thread's map-update time)",
+                    speed_up >= 1.8,
+                ),
+            )
         rows.append(
             Row(
                 4,
@@ -723,8 +772,16 @@ def recognition_rows(settings: Settings) -> list[Row]:
                 "1 thread per map "
                 + ratio_text(per_map, one_map_ms, "vs 1 map")
                 + f"; {cores_text(cpu_two, sum(wall[2]))}",
+                targets,
             )
         )
+    spread = max(per_map_ms) / min(per_map_ms)
+    linear = Target(
+        "recognition step linear in the maps, 1 to 32 (1 thread: ms per map within 1.5x)",
+        f"{min(per_map_ms):.2f}-{max(per_map_ms):.2f} ms/map ({spread:.2f}x)",
+        spread <= 1.5,
+    )
+    rows[-1] = dataclasses.replace(rows[-1], targets=rows[-1].targets + (linear,))
     return rows
 
 
@@ -824,6 +881,12 @@ def process_rows(settings: Settings) -> list[Row]:
                 f"median of {settings.process_repeats}; peak RSS cold "
                 f"{statistics.median(cold_rss):.0f} MiB, "
                 f"warm {statistics.median(warm_rss):.0f} MiB",
+                (
+                    Target(
+                        "`maprecog run`, cold numba cache: <= 10 s", f"{cold_s:.2f} s", cold_s <= 10
+                    ),
+                    Target("`maprecog run`, warm: <= 2 s", f"{warm_s:.2f} s", warm_s <= 2),
+                ),
             )
         )
         run_child(example, kept)
@@ -896,6 +959,26 @@ def print_table(rows: list[Row]) -> None:
         print("| " + " | ".join(cell.replace("|", "/") for cell in cells) + " |")
 
 
+def print_targets(rows: list[Row]) -> None:
+    """The project's performance targets that this run measured, and whether each was met."""
+    targets = [target for row in rows for target in row.targets]
+    if not targets:
+        return
+    print()
+    print("## Targets")
+    print()
+    print(
+        "Set on a 2-vCPU Xeon at 2.6 GHz. Absolute times move with the host: "
+        "section 4's ceiling rows show how much of two cores it gave this run. "
+        "The whole-process race against nav2 (>= 10x) is `make race`."
+    )
+    print()
+    print("| target | this run | met |")
+    print("|---|---|---|")
+    for target in targets:
+        print(f"| {target.goal} | {target.measured} | {'yes' if target.met else 'no'} |")
+
+
 def parse_sections(text: str | None) -> set[int]:
     if not text:
         return {1, 2, 3, 4, 5}
@@ -935,6 +1018,7 @@ def main() -> None:
     )
     print()
     print_table(rows)
+    print_targets(rows)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,9 @@
 Each laser model is run on the bundled study log (``maprecog.recognise`` with
 the default parameters, on one thread) in a fresh interpreter with an empty numba cache; the
 kernels compiled are listed in the order they were finished (a helper before
-the kernel calling it), the default model's first.
+the kernel calling it), the default model's first, each with the seconds its
+compile took there, its helpers' included: a cold start hands the longest out
+first. The run compiles as it calls, not in the order of the list it replaces.
 ``tests/test_precompile.py`` checks that the file still matches what a run compiles.
 
     python scripts/kernel_signatures.py

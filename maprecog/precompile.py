@@ -39,13 +39,18 @@ class CompileReport:
     stopped: bool = False  # a stop was requested before the list was done
 
 
-def kernel_entries(laser_model_type: str) -> list[tuple[str, str, str]]:
-    """(module, function, signature) of the kernels a run of this laser model compiles, in order."""
+def _listed(laser_model_type: str) -> list[tuple[tuple[str, str, str], float]]:
+    """((module, function, signature), listed compile seconds) of this laser model, in order."""
     return [
-        (module, function, signature)
-        for models, module, function, signature, _ in SIGNATURES
+        ((module, function, signature), seconds)
+        for models, module, function, signature, seconds in SIGNATURES
         if laser_model_type in models.split(",")
     ]
+
+
+def kernel_entries(laser_model_type: str) -> list[tuple[str, str, str]]:
+    """(module, function, signature) of the kernels a run of this laser model compiles, in order."""
+    return [entry for entry, _ in _listed(laser_model_type)]
 
 
 def compile_order(laser_model_type: str) -> list[tuple[str, str, str]]:
@@ -56,13 +61,9 @@ def compile_order(laser_model_type: str) -> list[tuple[str, str, str]]:
     short and neither waits long for the other at the end. A kernel compiles
     its helpers with it; their own entries, later, find them done.
     """
-    seconds = {
-        (module, function, signature): took
-        for models, module, function, signature, took in SIGNATURES
-        if laser_model_type in models.split(",")
-    }
-    entries = kernel_entries(laser_model_type)
-    return entries[:1] + sorted(entries[1:], key=lambda entry: -seconds[entry])
+    listed = _listed(laser_model_type)
+    rest = sorted(listed[1:], key=lambda item: -item[1])
+    return [entry for entry, _ in listed[:1] + rest]
 
 
 def _compile(entry: tuple[str, str, str]) -> bool:

@@ -315,7 +315,7 @@ def full_update_rows(settings: Settings, building: Building) -> list[Row]:
         speed_up = theirs_ms / ours_ms
         targets = ()
         if particles >= 2000:
-            goal = f"beam-model update, N={particles:,} x 60 beams: >= 10x nav2"
+            goal = f"beam-model update, N={particles:,} x {MAX_BEAMS} beams: >= 10x nav2"
             targets = (Target(goal, f"{speed_up:.1f}x", speed_up >= 10.0),)
         nx, ny, _ = nav.pose()
         notes += f"; nav2 N={particles} (min=max), {nav2_beams} beams"
@@ -543,7 +543,8 @@ def likelihood_field_update_row(settings: Settings, building: Building) -> Row:
         f"{median_ms(kernel):.2f} ms on 1 thread",
         (
             Target(
-                "likelihood-field update (AMCL part), N=5,000 x 60 beams, 1 thread: < 1.5 ms",
+                f"likelihood-field update (AMCL part), N={particles:,} x {MAX_BEAMS} beams, "
+                "1 thread: < 1.5 ms",
                 f"{ms['AMCL 1']:.2f} ms (2 threads {ms['AMCL 2']:.2f})",
                 ms["AMCL 1"] < 1.5,
             ),

@@ -111,10 +111,9 @@ def table_text(runs: dict[str, list[tuple[str, str, str, float]]]) -> str:
         "",
         "SIGNATURES = (",
     ]
+    compiled = {model: {e[:3] for e in entries} for model, entries in runs.items()}
     for entry, took in seconds.items():
-        models = ",".join(
-            model for model, entries in runs.items() if entry in {e[:3] for e in entries}
-        )
+        models = ",".join(model for model, entries in compiled.items() if entry in entries)
         lines.append("    (")
         lines.extend(f'        "{field}",' for field in (models, *entry))
         lines.append(f"        {took},")

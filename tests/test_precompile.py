@@ -6,13 +6,17 @@ import importlib
 import importlib.util
 import json
 import os
+import pkgutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 from numba.core import sigutils
+from numba.core.caching import NullCache
+from numba.core.registry import CPUDispatcher
 
+import maprecog.kernels
 from maprecog.kernel_signatures import SIGNATURES
 from maprecog.precompile import _compile, kernel_entries
 
@@ -57,6 +61,8 @@ from maprecog.io.registry import open_scans
 from maprecog.recognise import recognise
 from maprecog.precompile import _compile, kernel_entries
 from numba.core import sigutils
+from numba.core.caching import NullCache
+from numba.core.registry import CPUDispatcher
 
 params = RunParams(amcl=AmclParams(laser_model_type=sys.argv[1]))
 recognise(read_maps(["maps/"]), islice(open_scans("scans/study.csv"), 40), params)
@@ -175,3 +181,16 @@ def test_a_stop_requested_during_a_cold_compile_starts_no_further_entry(tmp_path
     # before it (nothing of it is cached), so the stop came before either.
     assert here == (1 if processes == "1" else 0)
     assert helper <= 1  # the helper ends the entry it is on, and takes no other
+
+
+def test_every_kernel_is_cached_on_disk_and_has_no_c_callback_wrapper():
+    """A kernel declared with plain ``njit`` would recompile on every run (no cache)."""
+    found = 0
+    for info in pkgutil.iter_modules(maprecog.kernels.__path__):
+        module = importlib.import_module(f"maprecog.kernels.{info.name}")
+        for name, value in vars(module).items():
+            if isinstance(value, CPUDispatcher) and value.__module__ == module.__name__:
+                found += 1
+                assert not isinstance(value._cache, NullCache), f"{info.name}.{name}"
+                assert value.targetoptions.get("no_cfunc_wrapper"), f"{info.name}.{name}"
+    assert found >= 40

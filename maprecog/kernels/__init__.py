@@ -1,1 +1,1 @@
-"""Pure @njit kernels: arrays in, arrays out; no I/O, no Python objects."""
+"""Pure numba kernels (``jit.kernel``): arrays in, arrays out; no I/O, no Python objects."""

@@ -12,12 +12,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from maprecog.kernels.jit import kernel
 from maprecog.kernels.resample import systematic_indices
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def steered_proposal(w, loglik, log_g, n, temperature, proposal):
     """Temper ``log_g[:n]`` in place and fill ``proposal[:n]`` with w * g / l, normalised.
 
@@ -40,7 +40,7 @@ def steered_proposal(w, loglik, log_g, n, temperature, proposal):
     return top + math.log(total)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def gather_distinct_poses(index, px, py, pt, out_x, out_y, out_t, slot):
     """Poses of the distinct particles in ``index`` (non-decreasing) into out_*; their count.
 
@@ -59,7 +59,7 @@ def gather_distinct_poses(index, px, py, pt, out_x, out_y, out_t, slot):
     return count
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def evidence_draws(
     w, loglik, log_g, n, temperature, steered, proposal, k, state, px, py, pt, out_x, out_y,
     out_t, slot,
@@ -85,7 +85,7 @@ def evidence_draws(
 
 # O(k) for the k = 256 draws: shorter than a hand-over of the interpreter lock
 # between threads, so it keeps the lock.
-@njit(cache=True)
+@kernel()
 def log_mean_ratio(distinct_loglik, slot, k, temperature, log_g, index):
     """(log of the mean over the k draws of exp(T b - log g), the largest b).
 

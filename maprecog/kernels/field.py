@@ -11,12 +11,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from maprecog.kernels.jit import kernel
 
 _INF = 1e20
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _envelope_1d(f, n, d, v, z):
     """Squared distance transform of the sampled function f[0:n] into d[0:n]."""
     k = 0
@@ -39,7 +40,7 @@ def _envelope_1d(f, n, d, v, z):
         d[q] = (q - v[k]) * (q - v[k]) + f[v[k]]
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def squared_edt(targets):
     """Squared distance in cells from every cell to the nearest cell where targets != 0.
 
@@ -67,7 +68,7 @@ def squared_edt(targets):
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def distance_field(targets, resolution, max_dist):
     """float32 distance (m) to the nearest target cell, capped at ``max_dist``."""
     sq = squared_edt(targets)
@@ -79,7 +80,7 @@ def distance_field(targets, resolution, max_dist):
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def distinct_values(values, most):
     """(ranks, distinct): each entry's rank among the distinct uint32 ``values`` (1-D),
     in order of first appearance, and those values; an empty ``distinct`` if
@@ -119,7 +120,7 @@ def distinct_values(values, most):
     return ranks, distinct[:count]
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def cell_distances(targets):
     """uint8 distance in whole cells (rounded down, at most 255) to the nearest target.
 
@@ -135,7 +136,7 @@ def cell_distances(targets):
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def count_not_free(px, py, n, free, inv_resolution):
     """Number of particles 0..n-1 whose cell is not free (occupied, unknown or off the map)."""
     h, w = free.shape

@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from maprecog.kernels.jit import kernel
 from maprecog.kernels.rng import standard_normals
 from maprecog.kernels.trig import cos_sin
 
@@ -20,14 +20,14 @@ from maprecog.kernels.trig import cos_sin
 NOISE_BLOCK = 256
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def angle_diff(a, b):
     """Signed smallest difference a - b, in [-pi, pi]."""
     d = math.atan2(math.sin(a - b), math.cos(a - b))
     return d
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def wrap_angle(a):
     """``a`` moved into [-pi, pi] by whole turns, with compares instead of atan2(sin, cos).
 
@@ -45,7 +45,7 @@ def wrap_angle(a):
     return a
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _take(sd, noise, k):
     """(sd * noise[k], k + 1), or (0, k) when ``sd`` is 0: a zero sd takes no draw."""
     if sd > 0.0:
@@ -53,7 +53,7 @@ def _take(sd, noise, k):
     return 0.0, k
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _differential_noise(old, new, alpha1, alpha2, alpha3, alpha4):
     """(rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2) of the odometry change old -> new."""
     dx = new[0] - old[0]
@@ -72,7 +72,7 @@ def _differential_noise(old, new, alpha1, alpha2, alpha3, alpha4):
     return rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2
 
 
-@njit(cache=True)  # O(1), so it keeps the interpreter lock (see rng.skipped)
+@kernel()  # O(1), so it keeps the interpreter lock (see rng.skipped)
 def differential_draws(old, new, alpha1, alpha2, alpha3, alpha4):
     """Random draws :func:`sample_differential` takes per particle for this motion."""
     _, _, _, sd_rot1, sd_trans, sd_rot2 = _differential_noise(
@@ -81,7 +81,7 @@ def differential_draws(old, new, alpha1, alpha2, alpha3, alpha4):
     return (sd_rot1 > 0.0) + (sd_trans > 0.0) + (sd_rot2 > 0.0)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def sample_differential(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4, state):
     """Move particles 0..n-1 by the odometry change old -> new (differential drive)."""
     rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2 = _differential_noise(
@@ -111,7 +111,7 @@ def sample_differential(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4,
             pt[j] = wrap_angle(heading[i] + turn[i])
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _omni_noise(old, new, alpha1, alpha2, alpha3, alpha4, alpha5):
     """(trans, rot, bearing, sd_trans, sd_rot, sd_strafe) of the odometry change old -> new."""
     dx = new[0] - old[0]
@@ -125,7 +125,7 @@ def _omni_noise(old, new, alpha1, alpha2, alpha3, alpha4, alpha5):
     return trans, rot, bearing, sd_trans, sd_rot, sd_strafe
 
 
-@njit(cache=True)  # O(1), so it keeps the interpreter lock (see rng.skipped)
+@kernel()  # O(1), so it keeps the interpreter lock (see rng.skipped)
 def omnidirectional_draws(old, new, alpha1, alpha2, alpha3, alpha4, alpha5):
     """Random draws :func:`sample_omnidirectional` takes per particle for this motion."""
     _, _, _, sd_trans, sd_rot, sd_strafe = _omni_noise(
@@ -134,7 +134,7 @@ def omnidirectional_draws(old, new, alpha1, alpha2, alpha3, alpha4, alpha5):
     return (sd_trans > 0.0) + (sd_rot > 0.0) + (sd_strafe > 0.0)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def sample_omnidirectional(px, py, pt, n, old, new, alpha1, alpha2, alpha3, alpha4, alpha5, state):
     """Move particles 0..n-1 by the odometry change old -> new (holonomic base)."""
     trans, rot, bearing, sd_trans, sd_rot, sd_strafe = _omni_noise(

@@ -10,10 +10,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from maprecog.kernels.jit import kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _cast_ray(occupied, px, py, dx, dy, t_max):
     """Distance in cells along the unit direction (dx, dy) from (px, py) to the first
     occupied cell, or -1.0 when there is none before ``t_max`` or the ray leaves the grid.
@@ -80,7 +81,7 @@ def _cast_ray(occupied, px, py, dx, dy, t_max):
             return -1.0
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def cast_scan(occupied, resolution, x, y, theta, bearings, range_max):
     """Ranges (m) from the pose (x, y, theta) to the first occupied cell along each bearing.
 

@@ -16,8 +16,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from maprecog.kernels.jit import kernel
 from maprecog.kernels.rng import uniform
 
 BIN_XY = 0.5  # m, AMCL's kd-tree bin size in x and y
@@ -28,7 +28,7 @@ _EMPTY = -1
 _HASH = np.uint64(0x9E3779B97F4A7C15)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(nogil=True, error_model="numpy")
 def bin_of(x, y, yaw):
     """(x, y, yaw) indices of the AMCL histogram bin holding pose (x, y, yaw in [-pi, pi))."""
     bx = int(math.floor(x / BIN_XY))
@@ -36,31 +36,31 @@ def bin_of(x, y, yaw):
     return bx, by, int(math.floor((yaw + math.pi) / BIN_YAW)) % YAW_BINS
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def pack_key(bx, by, bt):
     """int64 key of bin (bx, by, bt): a hash table's key, unpacked by :func:`unpack_key`."""
     return ((bx + _OFFSET) << 26) | ((by + _OFFSET) << 6) | bt
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def bin_key(x, y, yaw):
     """int64 key of the AMCL histogram bin holding pose (x, y, yaw in [-pi, pi))."""
     bx, by, bt = bin_of(x, y, yaw)
     return pack_key(bx, by, bt)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def unpack_key(key):
     return (key >> 26), (key >> 6) & ((1 << 20) - 1), key & 63
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def table_shift(size):
     """Hash shift for a table of ``size`` (a power of two) slots."""
     return np.uint64(64 - int(math.log2(size)))
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def table_slot(keys, key, shift):
     """Slot of ``key`` in the open-addressing table ``keys`` (its own, or the empty one)."""
     mask = keys.shape[0] - 1
@@ -70,7 +70,7 @@ def table_slot(keys, key, shift):
     return slot
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def kld_limit(k, pf_err, z, min_n, max_n):
     """KLD bound on the sample count for ``k`` occupied bins (Fox 2003), clamped to [min, max].
 
@@ -85,7 +85,7 @@ def kld_limit(k, pf_err, z, min_n, max_n):
     return min(max(n, min_n), max_n)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def next_bit_reversed(r, bits):
     """k + 1 with its low ``bits`` bits reversed, from r = k reversed: a carry from the top bit.
 
@@ -101,7 +101,7 @@ def next_bit_reversed(r, bits):
     return r | top
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def bit_reversal_permutation(m):
     """int32 table of k with its log2(m) low bits reversed, for k in [0, m): van der Corput order.
 
@@ -117,7 +117,7 @@ def bit_reversal_permutation(m):
     return table
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(nogil=True, error_model="numpy")
 def kld_resample(
     px,
     py,
@@ -227,7 +227,7 @@ def kld_resample(
     return count
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def uniform_free_poses(free_cells, width, resolution, n, out_x, out_y, out_t, state):
     """n poses uniform over the free cells (uniform within a cell) with uniform yaw."""
     for j in range(n):
@@ -237,7 +237,7 @@ def uniform_free_poses(free_cells, width, resolution, n, out_x, out_y, out_t, st
         out_t[j] = (2.0 * uniform(state) - 1.0) * math.pi
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def systematic_indices(w, n, k, state):
     """k indices drawn by systematic (low-variance) sampling of weights w[0:n]."""
     out = np.empty(k, dtype=np.int64)

@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from maprecog.kernels.jit import kernel
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -22,7 +23,7 @@ _S11 = np.uint64(11)
 _INV_2_53 = 1.0 / 9007199254740992.0
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _mixed(z):
     """SplitMix64's output: 64 random bits from the state word ``z``."""
     z = (z ^ (z >> _S30)) * _MIX1
@@ -30,7 +31,7 @@ def _mixed(z):
     return z ^ (z >> _S31)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def next_u64(state):
     """Advance ``state[0]`` and return the next 64 random bits."""
     z = state[0] + _GOLDEN
@@ -40,7 +41,7 @@ def next_u64(state):
 
 # O(1): called from Python per update, where releasing the interpreter lock costs
 # more than the call (another thread may take it, and this one then waits).
-@njit(cache=True)
+@kernel()
 def skipped(state, draws):
     """The state ``draws`` calls of :func:`next_u64` after ``state[0]``, as a new array.
 
@@ -53,7 +54,7 @@ def skipped(state, draws):
     return out
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def uniform(state):
     """Uniform double in [0, 1)."""
     return float(next_u64(state) >> _S11) * _INV_2_53
@@ -93,7 +94,7 @@ _FAR_DEN = (
 )  # fmt: skip
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _rational(num, den, r):
     """num(r) / den(r), both polynomials of degree 7 evaluated by Horner's rule."""
     top = num[7]
@@ -108,7 +109,7 @@ _C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7 = _CENTRAL_NUM
 _D0, _D1, _D2, _D3, _D4, _D5, _D6, _D7 = _CENTRAL_DEN
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(nogil=True, error_model="numpy")
 def _central_quantile(q):
     """The quantile at p = 0.5 + q for |q| <= 0.425, as straight-line code that vectorises."""
     r = 0.180625 - q * q
@@ -117,7 +118,7 @@ def _central_quantile(q):
     return q * (top / bottom)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def normal_quantile(p):
     """Standard normal quantile of p in (0, 1) (AS 241, about 1e-16 relative error)."""
     q = p - 0.5
@@ -131,7 +132,7 @@ def normal_quantile(p):
     return -x if q < 0.0 else x
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(nogil=True, error_model="numpy")
 def standard_normals(state, count, uniforms, out):
     """``out[:count]``: ``count`` standard normal draws; ``state`` advances by ``count``.
 

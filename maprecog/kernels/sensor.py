@@ -14,14 +14,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from maprecog.kernels.jit import kernel
 from maprecog.kernels.trig import cos_sin
 
 HEADING_BLOCK = 256  # particles whose cos and sin are taken in one vector loop
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def score_table(dist, z_hit, z_rand, sigma_hit, range_max, mode):
     """Per-cell beam term from a distance field (m).
 
@@ -52,7 +52,7 @@ def padded_cells(table: np.ndarray, off_map) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate((table.reshape((h * w, *rest)), extra)))
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def scan_endpoints(
     ranges, index, range_min, sensor_max, range_max, laser_x, laser_y, cos_base, sin_base,
     picked, valid_x, valid_y,
@@ -77,7 +77,7 @@ def scan_endpoints(
     return count
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def endpoint_cells(x0, y0, c, s, bx, by, width, height, out):
     """``out[i]``: the cell of beam i's endpoint seen from (x0, y0) (cells) with heading
     cos ``c``, sin ``s``, as ``row * width + column``; ``width * height`` off the map.
@@ -97,7 +97,7 @@ def endpoint_cells(x0, y0, c, s, bx, by, width, height, out):
         out[i] = np.int32(fy) * w32 + np.int32(fx) if inside else off
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def likelihood_field(px, py, pt, n, bx, by, cells, width, height, inv_resolution, out):
     """nav2 likelihood_field: p = 1 + sum over beams of pz^3, pz read from ``cells``.
 
@@ -140,7 +140,7 @@ def likelihood_field(px, py, pt, n, bx, by, cells, width, height, inv_resolution
             out[j] = math.log(1.0 + ((p0 + p1) + (p2 + p3)))
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def likelihood_field_steered(
     px, py, pt, n, bx, by, cell_keys, terms, width, height, inv_resolution, out, steer, pc, ps
 ):
@@ -188,7 +188,7 @@ def likelihood_field_steered(
         steer[j] = (t0 + t1) + (t2 + t3)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def likelihood_field_prob(
     px,
     py,
@@ -260,7 +260,7 @@ def likelihood_field_prob(
         out[j] = total
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _march_step(block, ox, oy, dx, dy, t, max_cells, w, h):
     """One step of a ray at distance ``t``: (new t, still going)."""
     x = ox + t * dx
@@ -276,7 +276,7 @@ def _march_step(block, ox, oy, dx, dy, t, max_cells, w, h):
     return t, True
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def march_ray(block, ox, oy, dx, dy, max_cells):
     """Range (cells) from (ox, oy) along unit (dx, dy) to the first blocking cell.
 
@@ -294,7 +294,7 @@ def march_ray(block, ox, oy, dx, dy, max_cells):
     return t if max_cells > 0.0 else max_cells
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def march_rays(block, ox, oy, dx, dy, max_cells, out):
     """``out[i]`` = march_ray along (dx[i], dy[i]), four rays advanced in lockstep.
 
@@ -335,7 +335,7 @@ def march_rays(block, ox, oy, dx, dy, max_cells, out):
             out[first + 3] = t3
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(nogil=True, inline="always")
 def _measured_terms(obs, range_max, z_short, z_max, z_rand, lambda_short):
     """The parts of the beam model's pz that depend only on each measured range.
 
@@ -351,7 +351,7 @@ def _measured_terms(obs, range_max, z_short, z_max, z_rand, lambda_short):
     return short, floor
 
 
-@njit(cache=True, nogil=True, fastmath=True)
+@kernel(nogil=True, fastmath=True)
 def beam(
     px,
     py,
@@ -412,7 +412,7 @@ def beam(
         out[j] = total if product else math.log(total)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def reweight(w, loglik, n):
     """w[j] *= exp(loglik[j]) then normalise; return log of sum_j w_j p_j (the evidence).
 
@@ -437,7 +437,7 @@ def reweight(w, loglik, n):
     return top + math.log(total)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _hit_table(z_hit, sigma_hit):
     """The beam model's hit term at |z| = 0, 1, 2, ... mm out to 5 sigma, then one 0."""
     span = int(5.0 * sigma_hit * 1000.0) + 1
@@ -448,7 +448,7 @@ def _hit_table(z_hit, sigma_hit):
     return hit
 
 
-@njit(cache=True, nogil=True, inline="always")
+@kernel(nogil=True, inline="always")
 def _cached_pz(measured, expected_cells, resolution, hit, short, floor):
     """pz of one beam, the hit term read from ``hit`` (selects, no branches: the
     sign of z is a coin toss per beam)."""
@@ -457,7 +457,7 @@ def _cached_pz(measured, expected_cells, resolution, hit, short, floor):
     return floor + hit[k] + (short if z < 0.0 else 0.0)
 
 
-@njit(cache=True, nogil=True, fastmath=True)
+@kernel(nogil=True, fastmath=True)
 def beam_cached(
     px,
     py,

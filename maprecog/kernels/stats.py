@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
 from maprecog.kernels.field import count_not_free
+from maprecog.kernels.jit import kernel
 from maprecog.kernels.resample import _EMPTY, YAW_BINS, bin_key, table_shift, table_slot, unpack_key
 from maprecog.kernels.trig import cos_sin
 
@@ -26,7 +25,7 @@ _HALF_NEIGHBOURS = tuple(
 )
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def _find(parent, a):
     while parent[a] != a:
         parent[a] = parent[parent[a]]
@@ -34,7 +33,7 @@ def _find(parent, a):
     return a
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def cloud_stats(
     px, py, pt, pc, ps, w, n, keys, parent, slot_of, used, cluster_w, cluster_sums, out
 ):
@@ -132,13 +131,13 @@ def cloud_stats(
     return clusters
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def headings(pt, n, pc, ps):
     """``pc[j], ps[j] = cos, sin of pt[j]``, for models whose sensor kernel does not write them."""
     cos_sin(pt[:n], n, pc, ps)
 
 
-@njit(cache=True, nogil=True)
+@kernel(nogil=True)
 def cloud_summary(
     px, py, pt, pc, ps, w, n, keys, parent, slot_of, used, cluster_w, cluster_sums, out, free,
     inv_resolution,

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from maprecog.kernels.jit import kernel
 
 TWO_OVER_PI = 0.6366197723675814
 # pi/2 = PIO2_HI + PIO2_MID + PIO2_LO; the first two have 33 significant bits, so
@@ -30,7 +30,7 @@ C1, C2, C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872
 C4, C5, C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@kernel(nogil=True, error_model="numpy")
 def cos_sin(t, n, c, s):
     """``c[i], s[i] = cos, sin of t[i]`` for i < n (pass slices for a part of an array:
     an index with an offset would need a sign check that stops vectorisation).

@@ -61,8 +61,6 @@ from maprecog.io.registry import open_scans
 from maprecog.recognise import recognise
 from maprecog.precompile import _compile, kernel_entries
 from numba.core import sigutils
-from numba.core.caching import NullCache
-from numba.core.registry import CPUDispatcher
 
 params = RunParams(amcl=AmclParams(laser_model_type=sys.argv[1]))
 recognise(read_maps(["maps/"]), islice(open_scans("scans/study.csv"), 40), params)

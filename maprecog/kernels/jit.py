@@ -4,7 +4,7 @@ numba gives each compiled function a C-callback wrapper besides its Python
 one: what a function passed as a first-class value or taken by address
 needs. maprecog's kernels are only called, from Python or from each other,
 so they go without it: lowering it took 1.28 s of an 18.65 s compile of the
-likelihood-field run's kernels (README, "A cold start compiles on both cores").
+likelihood-field run's kernels (README, "No C-callback wrapper").
 """
 
 from __future__ import annotations

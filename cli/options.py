@@ -31,7 +31,9 @@ maps_option = click.option(
 )
 
 json_file_options = _compose(
-    click.option("--json", "as_json", is_flag=True, help="Print one JSON document (see README)."),
+    click.option(
+        "--json", "as_json", is_flag=True, help="Print one JSON document (see docs/formats.md)."
+    ),
     click.option(
         "-o",
         "--output",
@@ -119,7 +121,7 @@ amcl_options = _compose(
         default=None,
         help="Fewest particles of the KLD upper bound; bigger maps get more "
         "(particles_per_m2), and the first, global update scores a denser uniform "
-        "cloud (initial_particles_per_m2; see README).",
+        "cloud (initial_particles_per_m2; see docs/method.md).",
     ),
     click.option(
         "--min-particles",
@@ -320,8 +322,8 @@ def interrupt_requests():
     """A callable that tells whether Ctrl-C (SIGINT) was pressed since the block began.
 
     The handler records the request, so the run ends as interrupted even if the
-    exception is lost on its way up (a streaming test once saw a run end at EOF
-    instead), and raises KeyboardInterrupt to break a blocking read of a stream.
+    exception is lost on its way up (a stream read can end as EOF instead), and
+    raises KeyboardInterrupt to break a blocking read of a stream.
     It does not raise while numba compiles (a cold cache): there the exception
     would land in a callback of llvmlite's, which prints it as a traceback and
     drops it; the run then ends after the scan it is on. A second Ctrl-C raises

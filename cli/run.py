@@ -128,7 +128,7 @@ def write_result(output, text: str | None, doc: dict | None) -> None:
             handle.write(text)
 
 
-def draw_belief_plot(result, path, title: str, truth: str | None = None) -> None:
+def draw_belief_plot(result, path, title: str) -> None:
     """The belief of every map after each filter update of ``result``, as a PNG."""
     from maprecog.plots import plot_beliefs
 
@@ -140,6 +140,5 @@ def draw_belief_plot(result, path, title: str, truth: str | None = None) -> None
         path,
         threshold=result.params.belief.threshold,
         decided_at=result.steps,
-        truth=truth,
         title=title,
     )

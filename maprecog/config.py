@@ -2,8 +2,8 @@
 
 ``AmclParams`` accepts a nav2 params YAML (``amcl: ros__parameters:``) or a
 flat mapping, so a user can paste the configuration of their robot. Defaults
-are nav2's except where the shared Radish logs showed that nav2's value fails
-(see README, "Parameters").
+are nav2's except where nav2's value fails on the shared Radish logs
+(see docs/nav2-differences.md).
 """
 
 from __future__ import annotations
@@ -170,7 +170,10 @@ class AmclParams:
             "initial_particles_per_m2 must be a finite number >= 0",
         )
         _check(0 < self.pf_err < 1, "pf_err must be in (0, 1)")
-        _check(0.5 <= self.pf_z < 1, "pf_z must be a probability in [0.5, 1) (see README: pf_z)")
+        _check(
+            0.5 <= self.pf_z < 1,
+            "pf_z must be a probability in [0.5, 1) (see docs/nav2-differences.md: pf_z)",
+        )
         _check(
             isinstance(self.resample_interval, int) and self.resample_interval >= 1,
             "resample_interval must be an integer >= 1",
@@ -194,7 +197,7 @@ class AmclParams:
 
         ``particles_per_m2`` on a room-sized map; a bigger map gets more particles
         at a lower density (exponent < 1), so the cost of a building stays
-        affordable (README, "Particle budget", for the measurements).
+        affordable (docs/performance.md has the measurements).
         """
         ref = PARTICLE_REFERENCE_AREA
         area = free_area
@@ -209,8 +212,8 @@ class AmclParams:
         From a uniform start a beam model's peak (about 0.2 m by 6 degrees)
         holds a few millionths of a building's poses; at the budget's density
         no particle lands in it and the map evidence of the first updates is
-        noise. One dense likelihood-field pass is cheap (README, "Particle budget");
-        the beam model would ray cast every particle of it, so it starts at the budget.
+        noise. One dense likelihood-field pass is cheap; the beam model would ray
+        cast every particle of it, so it starts at the budget (docs/method.md).
         """
         if self.laser_model_type == "beam":
             return self.particle_budget(free_area)

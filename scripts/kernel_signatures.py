@@ -5,7 +5,8 @@ the default parameters, on one thread) in a fresh interpreter with an empty numb
 kernels compiled are listed in the order they were finished (a helper before
 the kernel calling it), the default model's first, each with the seconds its
 compile took there, its helpers' included: a cold start hands the longest out
-first. The run compiles as it calls, not in the order of the list it replaces.
+first. The recording run empties ``maprecog.precompile.SIGNATURES``, so it compiles
+in the order it calls the kernels, whatever the table being rewritten says.
 ``tests/test_precompile.py`` checks that the file still matches what a run compiles.
 
     python scripts/kernel_signatures.py
@@ -58,7 +59,7 @@ class Recorder(event.Listener):
 
 event.register("numba:compile", Recorder())
 import maprecog.precompile
-maprecog.precompile.SIGNATURES = ()  # compile as the run calls, not in the old list's order
+maprecog.precompile.SIGNATURES = ()  # compile in call order, not in the current table's
 from maprecog.config import AmclParams, RunParams
 from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans

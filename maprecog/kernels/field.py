@@ -90,8 +90,8 @@ def distinct_values(values, most):
     distances, capped), so a map's per-cell table can hold a small index into
     a table of them. The caller passes the float32 distances' bits, so equal
     distances get one rank and the ranking is exact (an open-addressing table).
-    The rank table is filled by a loop and the bits come in as uint32: ``np.full``
-    and ``view`` inside the kernel took 0.9 s of a cold start's compile.
+    The rank table is filled by a loop and the bits come in as uint32, because
+    ``np.full`` and ``view`` inside the kernel would lengthen every cold compile.
     """
     size = 1
     while size < 2 * most:

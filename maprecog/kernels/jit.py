@@ -3,8 +3,8 @@
 numba gives each compiled function a C-callback wrapper besides its Python
 one: what a function passed as a first-class value or taken by address
 needs. maprecog's kernels are only called, from Python or from each other,
-so they go without it: lowering it took 1.28 s of an 18.65 s compile of the
-likelihood-field run's kernels (README, "No C-callback wrapper").
+so they go without it, and a cold compile skips lowering one wrapper per
+kernel (docs/performance.md).
 """
 
 from __future__ import annotations

@@ -31,8 +31,8 @@ def angle_diff(a, b):
 def wrap_angle(a):
     """``a`` moved into [-pi, pi] by whole turns, with compares instead of atan2(sin, cos).
 
-    Three wraps per particle made up half of the motion model's cost (0.97 against
-    0.49 ms for 5,000 particles). Particle headings are wrapped after every motion
+    The motion model wraps three angles per particle, and atan2(sin, cos) would be
+    three library calls each time. Particle headings are wrapped after every motion
     step, so ``a`` is within a turn or two; anything farther (or not finite) takes
     the atan2 route.
     """

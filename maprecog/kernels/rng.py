@@ -137,12 +137,12 @@ def standard_normals(state, count, uniforms, out):
     """``out[:count]``: ``count`` standard normal draws; ``state`` advances by ``count``.
 
     Draw k inverts the normal CDF at the centre of one of 2^53 equal bins (so
-    never at 0 or 1), the bin picked by the generator's k-th word. Against
-    Box-Muller (two uniforms, a log, a square root and a cosine per draw) this
-    took the motion model from 0.48 to 0.28 ms at 5,000 particles. The generator
-    is counter-based, so the uniforms (into ``uniforms``), and then the central
-    rational function for all of them, are loops the compiler vectorises; only
-    the tail draws (15 %) take the scalar route: 0.29 -> 0.21 ms.
+    never at 0 or 1), the bin picked by the generator's k-th word: one uniform
+    and a rational function per draw, where Box-Muller takes two uniforms, a
+    log, a square root and a cosine. The generator is counter-based, so the
+    uniforms (into ``uniforms``), and then the central rational function for
+    all of them, are loops the compiler vectorises; only the tail draws (15 %)
+    take the scalar route.
     """
     start = state[0]
     for k in range(count):

@@ -1,12 +1,12 @@
 """cos and sin of many angles at once, in a loop LLVM runs on vector lanes.
 
-``math.cos`` and ``math.sin`` are library calls, one angle at a time: 13-21 ns
-a particle on this project's machines, beside about 110 ns for the particle's
-60 likelihood-field beams. Here the angle is reduced by multiples of pi/2 (pi/2
-split in three parts, the reduction exact below REDUCTION_LIMIT) and both
-functions come from minimax polynomials on [-pi/4, pi/4], with no branch and no
-call: about 4 ns an angle, within 2 ulp of the library's values
-(tests/test_kernels.py).
+``math.cos`` and ``math.sin`` are library calls, one angle at a time, so a loop
+that calls them runs on no vector lanes; beside a particle's likelihood-field
+beams, those two calls are a sizeable share of its cost. Here the
+angle is reduced by multiples of pi/2 (pi/2 split in three parts, the reduction
+exact below REDUCTION_LIMIT) and both functions come from minimax polynomials
+on [-pi/4, pi/4], with no branch and no call, within 2 ulp of the library's
+values (tests/test_kernels.py; timings in docs/performance.md).
 """
 
 from __future__ import annotations

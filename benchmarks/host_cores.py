@@ -23,7 +23,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from bench import FieldCopies, busy_loop, time_two_copies
+from host_probes import FieldCopies, busy_loop, time_two_copies
 
 from maprecog.config import BeliefParams, RunParams
 from maprecog.io.csvlog import read_csv_log

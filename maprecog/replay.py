@@ -7,7 +7,7 @@ an ablation), with f the fraction of particles on cells that are not free.
 Runs are aligned by update number k = 1, 2, ...; the run decides on the
 threshold alone, as in the paper (recorded clouds carry no scan fit).
 
-Two recordings are read: ROS bags (see :func:`maprecog.io.rosbag.read_amcl_run`)
+Two recordings are read: ROS bags (see :func:`maprecog.io.amcl_run.read_amcl_run`)
 and the folder layout of the paper's authors: per map, ``particles_<k>.csv``
 (rows x, y, z, qx, qy, qz, qw), ``covariance_<k>.csv`` (6 x 6 over x, y, z,
 roll, pitch, yaw) and ``pose_<k>.csv``.
@@ -126,7 +126,7 @@ def read_recorded_run(path: str | os.PathLike[str], particle_topic=None, pose_to
         raise ScanLogError("no such recorded run (a folder or a ROS bag)", path=path)
     if path.is_dir() and not (path / "metadata.yaml").is_file():
         return read_authors_folder(path)
-    from maprecog.io.rosbag import read_amcl_run
+    from maprecog.io.amcl_run import read_amcl_run
 
     return (
         RecordedUpdate(step=k, stamp=s.stamp, particles=s.particles, covariance=s.covariance)

@@ -9,10 +9,10 @@ from click.testing import CliRunner
 from maprecog_cli.main import cli
 
 from maprecog.config import RunParams
+from maprecog.io.bag_writer import write_rosbag
 from maprecog.io.csvlog import read_csv_log, write_csv_log
 from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans
-from maprecog.io.rosbag import write_rosbag
 from maprecog.recognise import recognise
 
 # A judged window of room t00: against the intel rooms it decides, after 13 updates at seed 4.

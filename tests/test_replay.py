@@ -106,7 +106,8 @@ def test_cli_replay_names_runs_by_folder_or_map_equals(tmp_path):
 
 
 def test_cli_replay_of_bags_equals_replay_of_the_same_folders(tmp_path):
-    from maprecog.io.rosbag import AmclSample, write_amcl_run
+    from maprecog.io.amcl_run import AmclSample
+    from maprecog.io.bag_writer import write_amcl_run
 
     maps = tmp_path / "maps"
     maps.mkdir()

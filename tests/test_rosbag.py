@@ -13,16 +13,11 @@ from rosbags.rosbag2 import Writer
 from rosbags.typesys import Stores, get_typestore
 
 from maprecog.errors import ScanLogError
+from maprecog.io.amcl_run import AmclSample, read_amcl_run
+from maprecog.io.bag_writer import write_amcl_run, write_rosbag
 from maprecog.io.csvlog import read_csv_log
 from maprecog.io.registry import ReaderOptions
-from maprecog.io.rosbag import (
-    AmclSample,
-    is_rosbag,
-    read_amcl_run,
-    read_rosbag,
-    write_amcl_run,
-    write_rosbag,
-)
+from maprecog.io.rosbag import is_rosbag, read_rosbag
 
 STUDY = Path(__file__).resolve().parents[1] / "scans" / "study.csv"
 STORE = get_typestore(Stores.ROS2_HUMBLE)

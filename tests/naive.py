@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+from statistics import NormalDist
+
 import numpy as np
 
 from maprecog.kernels import rng
@@ -66,3 +69,59 @@ def gaussian(state: np.ndarray, sigma: float) -> float:
         return 0.0
     p = (float(int(rng.next_u64(state)) >> 11) + 0.5) / 2.0**53
     return sigma * rng.normal_quantile(p)
+
+
+_GOLDEN_GAMMA = 0x9E3779B97F4A7C15
+_MASK64 = (1 << 64) - 1
+
+
+def splitmix64(state: int, count: int) -> list[int]:
+    """The next ``count`` outputs of SplitMix64 (Steele, Lea and Flood 2014) after
+    ``state``, in Python integers: the state moves by the golden gamma, the
+    output is the state mixed by two xor-shift-multiplies and a final xor-shift.
+    """
+    words = []
+    for _ in range(count):
+        state = (state + _GOLDEN_GAMMA) & _MASK64
+        z = ((state ^ (state >> 30)) * 0xBF58476D1CE4E5B9) & _MASK64
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK64
+        words.append(z ^ (z >> 31))
+    return words
+
+
+def normal_draws(state: int, count: int) -> list[float]:
+    """Standard normals as the kernels define them: the inverse normal CDF (the
+    standard library's) at the centre of the 2^-53-wide bin that each SplitMix64
+    word's top 53 bits pick."""
+    inv_cdf = NormalDist().inv_cdf
+    return [inv_cdf(((w >> 11) + 0.5) / 2.0**53) for w in splitmix64(state, count)]
+
+
+def normal_ks_distance(samples: np.ndarray, mean: float, sd: float) -> float:
+    """Kolmogorov-Smirnov distance between the samples' empirical CDF and N(mean, sd^2)."""
+    x = np.sort((np.asarray(samples, dtype=float) - mean) / sd)
+    cdf = np.array([0.5 * (1.0 + math.erf(v / math.sqrt(2.0))) for v in x])
+    n = x.size
+    above = np.arange(1, n + 1) / n - cdf
+    below = cdf - np.arange(n) / n
+    return float(max(above.max(), below.max()))
+
+
+def _angle_diff(a: float, b: float) -> float:
+    return math.atan2(math.sin(a - b), math.cos(a - b))
+
+
+def nav2_differential_terms(old, new, alpha1, alpha2, alpha3, alpha4):
+    """(rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2) of nav2's DifferentialMotionModel
+    for the odometry change old -> new: rot1 is 0 under 1 cm of travel, and the
+    rotations' noise is measured from the nearer of straight ahead and reversing."""
+    dx, dy = new[0] - old[0], new[1] - old[1]
+    trans = math.sqrt(dx * dx + dy * dy)
+    rot1 = 0.0 if trans < 0.01 else _angle_diff(math.atan2(dy, dx), old[2])
+    rot2 = _angle_diff(_angle_diff(new[2], old[2]), rot1)
+    rot1_noise = min(abs(_angle_diff(rot1, 0.0)), abs(_angle_diff(rot1, math.pi)))
+    rot2_noise = min(abs(_angle_diff(rot2, 0.0)), abs(_angle_diff(rot2, math.pi)))
+    sd_rot1 = math.sqrt(alpha1 * rot1_noise**2 + alpha2 * trans**2)
+    sd_trans = math.sqrt(alpha3 * trans**2 + alpha4 * rot1_noise**2 + alpha4 * rot2_noise**2)
+    sd_rot2 = math.sqrt(alpha1 * rot2_noise**2 + alpha2 * trans**2)
+    return rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2

@@ -213,10 +213,17 @@ def test_reweight_returns_log_evidence_and_normalises():
 
 
 def test_kld_bound_matches_fox_formula_and_clamps():
-    for k in (2, 10, 100, 1000):
-        want = math.ceil(naive.kld_bound(k, 0.05, 2.326))
+    """Fox (2003): n = (k - 1) / (2 err) (1 - b + sqrt(b) z)^3 with b = 2 / (9 (k - 1)),
+    rounded up; worked out to 40 digits for err 0.05, z 2.326: k = 2 gives 65.84,
+    10 gives 216.94, 100 gives 1346.49, 1000 gives 11059.05 (err 0.01, k = 2: 329.20).
+    """
+    for k, want in ((2, 66), (10, 217), (100, 1347), (1000, 11060)):
         assert resample.kld_limit(k, 0.05, 2.326, 1, 10**9) == want
+    assert resample.kld_limit(2, 0.01, 2.326, 1, 10**9) == 330
+    assert resample.kld_limit(10, 0.05, 2.326, 300, 5000) == 300  # 217, raised to min
+    assert resample.kld_limit(100, 0.05, 2.326, 1, 1000) == 1000  # 1347, cut to max
     assert resample.kld_limit(1, 0.05, 2.326, 500, 5000) == 500
+    assert resample.kld_limit(0, 0.05, 2.326, 500, 5000) == 500
     assert resample.kld_limit(10**6, 0.05, 2.326, 500, 5000) == 5000
 
 
@@ -415,15 +422,23 @@ def test_normal_quantile_matches_the_standard_library(p):
 
 
 def test_normal_draws_are_normal_and_take_one_step_each():
+    """N(0, 1) moments within 5 standard errors for n = 50,000: mean 5 / sqrt(n) =
+    0.022, sd 5 / sqrt(2 n) = 0.016; neighbours uncorrelated (5 / sqrt(n)); the
+    Kolmogorov-Smirnov distance to the normal CDF under its 0.1 % critical value
+    1.95 / sqrt(n) = 0.0087."""
+    n = 50_000
     state = _state(11)
-    draws = np.empty(50_000)
-    rng.standard_normals(state, 50_000, np.empty(50_000), draws)
-    assert state[0] == rng.skipped(_state(11), 50_000)[0]
-    assert np.mean(draws) == pytest.approx(0.0, abs=0.015)
-    assert np.std(draws) == pytest.approx(1.0, rel=0.015)
-    # Tail masses of N(0, 1) beyond 1.96 and 3.29: 5 % and 0.1 % (binomial 4-5 sd).
-    assert np.mean(np.abs(draws) > 1.96) == pytest.approx(0.05, abs=0.005)
-    assert np.mean(np.abs(draws) > 3.29) == pytest.approx(0.001, abs=0.0007)
+    draws = np.empty(n)
+    rng.standard_normals(state, n, np.empty(n), draws)
+    assert int(state[0]) == (11 + n * 0x9E3779B97F4A7C15) % 2**64  # one SplitMix64 step each
+    assert abs(np.mean(draws)) < 0.022
+    assert abs(np.std(draws) - 1.0) < 0.016
+    assert abs(np.corrcoef(draws[:-1], draws[1:])[0, 1]) < 0.022
+    assert naive.normal_ks_distance(draws, 0.0, 1.0) < 0.0087
+    # Tail masses of N(0, 1) beyond 1.96 and 3.29: 5.00 % and 0.100 % (5 binomial sd:
+    # 0.0049 and 0.0007).
+    assert abs(np.mean(np.abs(draws) > 1.96) - 0.05) < 0.0049
+    assert abs(np.mean(np.abs(draws) > 3.29) - 0.001) < 0.0007
 
 
 @settings(max_examples=60, deadline=None)
@@ -446,35 +461,44 @@ def test_batched_normals_are_the_scalar_draws_bit_for_bit(seed, count):
     st.sampled_from([(0.2, 0.1, 0.3, 0.05), (0.0, 0.0, 0.04, 0.0), (0.1, 0.0, 0.0, 0.0)]),
 )
 def test_differential_motion_draws_in_the_order_of_nav2s_loop(step, alphas):
-    """Per particle: rot1, trans, rot2 noise in turn (a zero sd takes no draw), as nav2 samples."""
+    """Per particle: rot1, trans, rot2 noise in turn (a zero sd takes no draw), as nav2
+    samples. The reference draws come from an independent SplitMix64 and the standard
+    library's inverse normal CDF, the motion terms from nav2's formulas."""
     n = 600  # more than one noise block
     rs = np.random.default_rng(1)
     start = rs.uniform(-2, 2, (3, n))
     old, new = np.array([0.3, -0.2, 0.4]), np.array([0.3, -0.2, 0.4]) + np.array(step)
     got = start.copy()
     motion.sample_differential(got[0], got[1], got[2], n, old, new, *alphas, _state(9))
-    rot1, trans, rot2, sd_rot1, sd_trans, sd_rot2 = motion._differential_noise(old, new, *alphas)
-    state = _state(9)
-    for j in range(n):
-        rot1_hat = motion.wrap_angle(rot1 - naive.gaussian(state, sd_rot1))
-        trans_hat = trans - naive.gaussian(state, sd_trans)
-        rot2_hat = motion.wrap_angle(rot2 - naive.gaussian(state, sd_rot2))
-        heading = start[2, j] + rot1_hat
-        assert got[2, j] == motion.wrap_angle(heading + rot2_hat)
-        # cos and sin within 2 ulp of the library's (trig.cos_sin)
-        assert got[0, j] == pytest.approx(start[0, j] + trans_hat * math.cos(heading), abs=1e-15)
-        assert got[1, j] == pytest.approx(start[1, j] + trans_hat * math.sin(heading), abs=1e-15)
+    rot1, trans, rot2, *sds = naive.nav2_differential_terms(old, new, *alphas)
+    taken = [k for k, sd in enumerate(sds) if sd > 0.0]
+    noise = np.zeros((n, 3))
+    draws = np.array(naive.normal_draws(9, n * len(taken))).reshape(n, len(taken))
+    noise[:, taken] = draws * np.array(sds)[taken]
+    heading = start[2] + rot1 - noise[:, 0]
+    step_length = trans - noise[:, 1]
+    yaw = heading + rot2 - noise[:, 2]
+    np.testing.assert_allclose(got[0], start[0] + step_length * np.cos(heading), atol=1e-12)
+    np.testing.assert_allclose(got[1], start[1] + step_length * np.sin(heading), atol=1e-12)
+    assert np.all(np.abs(got[2]) <= np.pi)
+    np.testing.assert_allclose(np.remainder(got[2] - yaw + np.pi, 2 * np.pi) - np.pi, 0, atol=1e-12)
 
 
 def test_motion_noise_has_nav2_standard_deviation():
+    """Straight 1 m, only alpha3 = 0.04: x ~ N(1, 0.2^2) (translation sd sqrt(alpha3)
+    times 1 m), no lateral or heading spread. Bounds for n = 40,000: mean within
+    5 standard errors (0.2 * 5 / sqrt(n) = 0.005), sd within 5 (0.2 * 5 / sqrt(2 n)
+    = 0.0035), Kolmogorov-Smirnov distance under its 0.1 % critical value
+    (1.95 / sqrt(n) = 0.00975)."""
     n = 40000
     px, py, pt = np.zeros(n), np.zeros(n), np.zeros(n)
     old, new = np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
     motion.sample_differential(px, py, pt, n, old, new, 0.0, 0.0, 0.04, 0.0, _state(5))
-    # Straight 1 m, only alpha3: translation sd = sqrt(alpha3) * 1 m, no lateral spread.
-    assert np.std(px) == pytest.approx(0.2, rel=0.03)
-    assert np.mean(px) == pytest.approx(1.0, abs=0.005)
+    assert abs(np.mean(px) - 1.0) < 0.005
+    assert abs(np.std(px) - 0.2) < 0.0035
+    assert naive.normal_ks_distance(px, 1.0, 0.2) < 0.00975
     assert np.max(np.abs(py)) < 1e-12
+    assert np.max(np.abs(pt)) == 0.0
 
 
 def test_cloud_stats_match_reference_and_pick_heaviest_cluster():

@@ -8,6 +8,7 @@ is the *bottom* of the map (smallest y), i.e. the image flipped vertically.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -73,3 +74,14 @@ class OccupancyGrid:
         if theta is None:
             return wx, wy
         return wx, wy, np.asarray(theta) + oyaw
+
+    def pose_in_world(self, pose: tuple[float, float, float], covariance: np.ndarray) -> dict:
+        """A map-frame pose and its x, y, yaw covariance in the world frame, yaw in (-pi, pi]."""
+        x, y, theta = self.map_to_world(*pose)
+        theta = math.atan2(math.sin(float(theta)), math.cos(float(theta)))
+        yaw = self.origin[2]
+        rot = np.array(
+            [[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0, 0, 1]]
+        )
+        cov = rot @ covariance @ rot.T
+        return {"x": float(x), "y": float(y), "theta": theta, "covariance": cov.tolist()}

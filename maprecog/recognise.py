@@ -1,80 +1,32 @@
 """Map recognition: AMCL on every candidate map over one scan stream, and the belief.
 
-The driver gates updates on odometry (nav2's rule: |dx|, |dy| in the odometry
-frame > update_min_d, or |dyaw| > update_min_a, plus the first scan), advances
-every map's filter on the calling thread and a thread pool (the kernels release
-the GIL), and feeds the clouds to the belief until one map passes the threshold.
+The recogniser gates updates on odometry (:mod:`maprecog.gate`), advances every
+map's filter on the calling thread and a thread pool (:mod:`maprecog.parallel`),
+and feeds each update of all maps to the belief (:mod:`maprecog.belief`) until
+one map is decided. It starts no process: a caller that wants numba's cold
+compile spread over two processes calls :func:`maprecog.precompile.compile_kernels`
+first, as the CLI does.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-import os
-import threading
 import zlib
 from collections.abc import Callable, Iterable
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from maprecog.amcl import BeamSelection, FilterStep, LaserFrame, MapFilter
-from maprecog.belief import BeliefTracker, covariance_norm, invalid_fraction, log_likelihood
-from maprecog.config import RunParams
+from maprecog.belief import BeliefTracker, map_step
+from maprecog.config import AmclParams, RunParams
 from maprecog.errors import MaprecogError, ScanLogError
+from maprecog.gate import OdometryGate
 from maprecog.grid import OccupancyGrid
 from maprecog.io.csvlog import TruncatedRowError
-from maprecog.kernels.motion import angle_diff
-from maprecog.precompile import compile_kernels
-from maprecog.scans import Scan
-
-
-@dataclass(frozen=True)
-class MapStep:
-    """One map's part of one update."""
-
-    f: float
-    cov_norm: float
-    particles: int
-    log_likelihood: float
-    log_evidence: float
-    fit: float  # best mean log pz per beam among the evidence draws (beam model)
-    bins: int | None  # histogram bins the cloud occupies (None: not known, replayed runs)
-
-
-@dataclass(frozen=True)
-class StepRecord:
-    """One filter update of all maps, and the belief after it."""
-
-    step: int
-    stamp: float
-    scan_index: int
-    beliefs: dict[str, float]
-    maps: dict[str, MapStep]
-    blind: bool = False  # the scan had no valid beam, so the belief was left as it was
-
-
-@dataclass
-class Recognition:
-    """The outcome of a run."""
-
-    maps: list[str]
-    beliefs: dict[str, float]
-    decided: bool
-    steps: int | None  # filter updates until the decision (None when undecided)
-    updates: int  # filter updates run in all
-    scans: int
-    winner: str | None
-    pose: dict | None  # winner's pose in its map's world frame, with covariance
-    params: RunParams
-    history: list[StepRecord] = field(default_factory=list)
-    interrupted: bool = False
-    warnings: list[str] = field(default_factory=list)
-
-    @property
-    def ranking(self) -> list[tuple[str, float]]:
-        return sorted(self.beliefs.items(), key=lambda item: (-item[1], item[0]))
+from maprecog.parallel import MapUpdater
+from maprecog.results import MapStep, Recognition, StepRecord
+from maprecog.scans import Scan, ScanGeometry
 
 
 def map_seed(seed: int, name: str) -> int:
@@ -87,213 +39,118 @@ def map_seed(seed: int, name: str) -> int:
     return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0])
 
 
-def _thread_count(requested: int, n_maps: int) -> int:
-    cores = os.cpu_count() or 1
-    return max(1, min(requested if requested > 0 else cores, n_maps))
+def params_for_scans(amcl: AmclParams, geometry: ScanGeometry) -> AmclParams:
+    """The AMCL parameters of a run on scans of ``geometry``: a laser pose that the
+    source recorded (a bag's /tf_static) wins over the configured one."""
+    if geometry.laser_pose is None:
+        return amcl
+    return amcl.replace(laser_pose=tuple(geometry.laser_pose))
 
 
-def _moved(last: np.ndarray, now: np.ndarray, min_d: float, min_a: float) -> bool:
-    return (
-        abs(now[0] - last[0]) > min_d
-        or abs(now[1] - last[1]) > min_d
-        or abs(angle_diff(now[2], last[2])) > min_a
-    )
+def _check_scan(scan: Scan, geometry: ScanGeometry | None) -> None:
+    """A scan must match its own geometry, and the geometry must not change within a log."""
+    if np.shape(scan.ranges) != (scan.geometry.n_beams,):
+        raise ScanLogError(
+            f"the scan has {np.size(scan.ranges)} ranges where its geometry has "
+            f"{scan.geometry.n_beams} beams",
+            line=scan.line,
+        )
+    if geometry is not None and scan.geometry != geometry:
+        raise ScanLogError(
+            "scan geometry changed in the middle of the log (angles, limits or beam count)",
+            line=scan.line,
+        )
 
 
 class Recogniser:
     """Stateful recognition, fed one scan at a time (online use) or a whole stream."""
 
     def __init__(
-        self,
-        grids: list[OccupancyGrid],
-        params: RunParams,
-        keep_history: bool = True,
-        stop_requested: Callable[[], bool] | None = None,
+        self, grids: list[OccupancyGrid], params: RunParams, keep_history: bool = True
     ) -> None:
-        """``keep_history`` False keeps no per-update records (bounded memory on long streams).
-
-        ``stop_requested`` (Ctrl-C, in the CLI) is asked while the kernels compile
-        at the first scan: a yes ends the compile, and that scan is not used.
-        """
-        self.stop_requested = stop_requested
+        """``keep_history`` False keeps no per-update records (bounded memory on long streams)."""
         if not grids:
             raise MaprecogError("no candidate maps given")
         self.grids = grids
-        self.params = params
+        self.params = params  # as given; the laser pose may come from the scans (params_for_scans)
         self.names = [g.name for g in grids]
-        b = params.belief
-        self.tracker = BeliefTracker(len(grids), b.threshold, b.min_fit, b.stop)
+        self.tracker = BeliefTracker.for_params(len(grids), params.belief)
+        self.gate = OdometryGate(params.amcl.update_min_d, params.amcl.update_min_a)
+        self.updater = MapUpdater(params.threads, len(grids))
         self.filters: list[MapFilter] | None = None
-        self.geometry = None
+        self.amcl: AmclParams = params.amcl  # the parameters the filters run with
+        self.geometry: ScanGeometry | None = None
         self.beams: BeamSelection | None = None  # the scans' beam selection, from the first
-        self.last_odom: np.ndarray | None = None
         self.history: list[StepRecord] = []
         self.keep_history = keep_history
         self.scans = 0
         self.blind_updates = 0  # updates whose scan had no valid beam (all no-return)
-        # Threads that update maps, the calling one included (the pool's last
-        # thread only helps build the filters at the first scan).
-        self.workers = _thread_count(params.threads, len(grids))
-        self.pool = ThreadPoolExecutor(self.workers)
-        # A lone or dominant map (a campus among rooms) has its big loops split
-        # over all cores, so they do not sit idle (see _share_cores).
-        self.cores = _thread_count(params.threads, 1 << 30)
-        self.chunk_pool = ThreadPoolExecutor(self.cores) if self.cores > 1 else None
         self._last_steps: list[FilterStep] | None = None
 
     def close(self) -> None:
-        self.pool.shutdown(wait=True)
-        if self.chunk_pool is not None:
-            self.chunk_pool.shutdown(wait=True)
+        self.updater.close()
 
-    def _start(self, scan: Scan) -> bool:
-        """Build the filters at the first scan; False if a stop came while the kernels compiled."""
-        # A cold numba cache is filled on two processes (threads > 1) before the
-        # first update; the first scan has been read, so bad input failed already.
-        report = compile_kernels(
-            self.params.amcl.laser_model_type, self.params.threads, self.stop_requested
+    def _start(self, geometry: ScanGeometry) -> None:
+        """Build the filters at the first scan, for its geometry."""
+        self.geometry = geometry
+        self.amcl = params_for_scans(self.params.amcl, geometry)
+        self.beams = BeamSelection.of(geometry, self.amcl)
+        temperature = self.params.belief.evidence_temperature
+        self.filters = self.updater.build(
+            lambda grid, name: MapFilter(
+                grid, self.amcl, self.beams.range_max, map_seed(self.params.seed, name), temperature
+            ),
+            list(zip(self.grids, self.names, strict=True)),
         )
-        if report.stopped:
-            return False
-        self.geometry = scan.geometry
-        if scan.geometry.laser_pose is not None:
-            # The source recorded where the laser sits (a bag's /tf_static): that wins.
-            amcl = self.params.amcl.replace(laser_pose=tuple(scan.geometry.laser_pose))
-            self.params = dataclasses.replace(self.params, amcl=amcl)
-        self.beams = BeamSelection.of(scan.geometry, self.params.amcl)
-        range_max = self.beams.range_max
-        seeds = [map_seed(self.params.seed, name) for name in self.names]
-        self.filters = list(
-            self.pool.map(
-                lambda item: MapFilter(
-                    item[0],
-                    self.params.amcl,
-                    range_max,
-                    item[1],
-                    self.params.belief.evidence_temperature,
-                ),
-                zip(self.grids, seeds, strict=True),
-            )
-        )
-        return True
-
-    def _share_cores(self) -> None:
-        """Let a filter split its loops over the cores only if it has more than its share.
-
-        A map with more than 1/cores of all particles would keep one thread busy
-        while the others finish; splitting the rest (maps of similar size) only
-        adds hand-offs: on the six bundled maps it cut the 2-thread speed-up
-        from 1.68x to 1.37x. Splitting does not change results.
-        """
-        if self.chunk_pool is None:
-            return
-        total = sum(flt.n for flt in self.filters)
-        for flt in self.filters:
-            flt.chunks = (self.chunk_pool, self.cores) if flt.n * self.cores > total else None
 
     def feed(self, scan: Scan) -> StepRecord | None:
         """Process one scan; return the step record if it triggered a filter update."""
-        if np.shape(scan.ranges) != (scan.geometry.n_beams,):
-            raise ScanLogError(
-                f"the scan has {np.size(scan.ranges)} ranges where its geometry has "
-                f"{scan.geometry.n_beams} beams",
-                line=scan.line,
-            )
+        _check_scan(scan, self.geometry)
         if self.filters is None:
-            if not self._start(scan):
-                return None
-        elif scan.geometry != self.geometry:
-            raise ScanLogError(
-                "scan geometry changed in the middle of the log (angles, limits or beam count)",
-                line=scan.line,
-            )
+            self._start(scan.geometry)
         index = self.scans
         self.scans += 1
         # Odometry at 1e-9 m / rad: a pose that went through a quaternion (a bag)
         # comes back a bit off in its last digit, and must give the CSV's run.
         odom = np.round(np.array(scan.odom, dtype=np.float64), 9)
-        a = self.params.amcl
-        if self.last_odom is not None and not _moved(
-            self.last_odom, odom, a.update_min_d, a.update_min_a
-        ):
+        if not self.gate.due(odom):
             return None
         laser = self.beams.frame(scan.ranges)
-        if laser.valid_x.size == 0:
+        blind = laser.valid_x.size == 0
+        if blind:
             self.blind_updates += 1
-        old = self.last_odom
-        self._share_cores()
-        steps, map_steps = self._update_filters(old, odom, laser)
-        self.last_odom = odom
+        steps, map_steps = self._update_filters(self.gate.last, odom, laser)
+        self.gate.passed(odom)
         self._last_steps = steps
-        return self._record(map_steps, scan, index, blind=laser.valid_x.size == 0)
+        return self._record(map_steps, scan, index, blind)
 
     def _update_filters(
         self, old: np.ndarray | None, odom: np.ndarray, laser: LaserFrame
     ) -> tuple[list[FilterStep], list[MapStep]]:
-        """Update every filter, the calling thread and the pool's taking the next map in turn.
-
-        Maps go longest first by their last update's time (their particle count
-        before any), so no thread is left with a long update at the end. The
-        calling thread works too, and the threads take maps from one shared
-        list: one hand-off per update, not one per map (each cost 30-55 us here).
-        The thread that updates a map also computes its likelihood, which takes
-        that work (about 17 us a map, 8 bundled maps) off the serial part of the update.
-        """
+        """Update every filter; the thread that updates a map also computes its belief term."""
         filters = self.filters
-        order = sorted(
-            range(len(filters)), key=lambda i: (-filters[i].update_seconds, -filters[i].n)
-        )
-        steps: list[FilterStep | None] = [None] * len(filters)
-        map_steps: list[MapStep | None] = [None] * len(filters)
-        queue = iter(order)
-        lock = threading.Lock()
-        abandoned = threading.Event()  # the calling thread failed (Ctrl-C): take no more maps
+        self.updater.share_cores(filters)
+        belief = self.params.belief
 
-        def work() -> None:
-            while not abandoned.is_set():
-                with lock:
-                    i = next(queue, None)
-                if i is None:
-                    return
-                steps[i] = filters[i].update(old, odom, laser)
-                map_steps[i] = self._map_step(steps[i])
+        def update(i: int) -> tuple[FilterStep, MapStep]:
+            step = filters[i].update(old, odom, laser)
+            return step, map_step(
+                belief, step.not_free, step.particles, step.covariance, step.log_evidence,
+                step.fit, step.bins,
+            )  # fmt: skip
 
-        helpers = [self.pool.submit(work) for _ in range(self.workers - 1)]
-        try:
-            work()
-        except BaseException:
-            abandoned.set()
-            raise
-        finally:
-            for helper in helpers:
-                helper.result()
-        return steps, map_steps
-
-    def _map_step(self, step: FilterStep) -> MapStep:
-        """One map's likelihood for the belief, from its filter update."""
-        b = self.params.belief
-        f = invalid_fraction(step.not_free, step.particles)
-        norm = covariance_norm(step.covariance, b.cov_norm)
-        log_l = log_likelihood(b.likelihood, f, norm, step.log_evidence)
-        return MapStep(f, norm, step.particles, log_l, step.log_evidence, step.fit, step.bins)
+        done = self.updater.run(filters, update)
+        return [s for s, _ in done], [m for _, m in done]
 
     def _record(self, map_steps: list[MapStep], scan: Scan, index: int, blind: bool) -> StepRecord:
-        """Fold one update into the belief; a blind scan (no valid beam) leaves it as it is."""
-        per_map = dict(zip(self.names, map_steps, strict=True))
-        logs = np.array([ms.log_likelihood for ms in map_steps])
-        fits = np.array([ms.fit for ms in map_steps])
-        if blind:
-            # No return at all is a sensor problem more often than open space: it
-            # must not move the belief or count as explaining the scan.
-            logs[:] = 0.0
-            fits[:] = -math.inf
-        probs = self.tracker.update(logs, fits)
+        """Fold one update into the belief."""
+        probs = self.tracker.observe(map_steps, blind)
         record = StepRecord(
             step=self.tracker.updates,
             stamp=float(scan.stamp),
             scan_index=index,
             beliefs=dict(zip(self.names, probs.tolist(), strict=True)),
-            maps=per_map,
+            maps=dict(zip(self.names, map_steps, strict=True)),
             blind=blind,
         )
         if self.keep_history:
@@ -321,7 +178,7 @@ class Recogniser:
         """
         notes = []
         if self.scans and self.updates <= 1 and not interrupted:
-            a = self.params.amcl
+            a = self.amcl
             notes.append(
                 f"the robot never moved more than update_min_d = {a.update_min_d} m or turned "
                 f"more than update_min_a = {a.update_min_a:.3f} rad in {self.scans} scans, so "
@@ -343,7 +200,8 @@ class Recogniser:
             best = int(np.argmax(probs))
             winner = self.names[best]
             if self._last_steps is not None:
-                pose = _world_pose(self.grids[best], self._last_steps[best])
+                step = self._last_steps[best]
+                pose = self.grids[best].pose_in_world(step.pose, step.covariance)
         return Recognition(
             maps=list(self.names),
             beliefs=beliefs,
@@ -353,22 +211,11 @@ class Recogniser:
             scans=self.scans,
             winner=winner,
             pose=pose,
-            params=self.params,
+            params=dataclasses.replace(self.params, amcl=self.amcl),
             history=self.history,
             interrupted=interrupted,
             warnings=list(warnings or []),
         )
-
-
-def _world_pose(grid: OccupancyGrid, step: FilterStep) -> dict:
-    x, y, theta = grid.map_to_world(*step.pose)
-    theta = math.atan2(math.sin(float(theta)), math.cos(float(theta)))
-    yaw = grid.origin[2]
-    rot = np.array(
-        [[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0, 0, 1]]
-    )
-    cov = rot @ step.covariance @ rot.T
-    return {"x": float(x), "y": float(y), "theta": theta, "covariance": cov.tolist()}
 
 
 def recognise(
@@ -391,7 +238,7 @@ def recognise(
     even if the KeyboardInterrupt never reached this loop.
     """
     requested = stop_requested or (lambda: False)
-    recogniser = Recogniser(grids, params or RunParams(), keep_history, requested)
+    recogniser = Recogniser(grids, params or RunParams(), keep_history)
     interrupted = False
     warnings = []
     try:
@@ -442,12 +289,13 @@ def cloud_at(
                 continue
             poses, weights = recogniser.filters[0].cloud()
             wx, wy, wt = grid.map_to_world(poses[:, 0], poses[:, 1], poses[:, 2])
+            last = recogniser._last_steps[0]
             return CloudSnapshot(
                 step=step,
                 stamp=float(scan.stamp),
                 particles=np.column_stack((wx, wy, wt)),
                 weights=weights,
-                pose=_world_pose(grid, recogniser._last_steps[0]),
+                pose=grid.pose_in_world(last.pose, last.covariance),
                 truth=scan.gt,
             )
     finally:

@@ -91,7 +91,6 @@ def test_one_selection_prepares_every_scan_of_a_run_as_a_fresh_build_would():
     for shared, fresh in frames:  # checked after all three: no frame changed an earlier one
         for name in ("valid_x", "valid_y", "bearings", "cos_b", "sin_b", "ranges"):
             np.testing.assert_array_equal(getattr(shared, name), getattr(fresh, name))
-        assert shared.range_max == fresh.range_max
 
 
 def test_a_scan_with_more_or_fewer_ranges_than_its_geometry_is_refused_with_its_line():

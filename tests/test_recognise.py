@@ -165,7 +165,8 @@ def test_global_start_is_dense_and_is_cut_to_the_budget_at_the_first_update():
     laser = LaserFrame.build(scan.ranges, scan.geometry, params)
     step = flt.update(None, np.array(scan.odom), laser)
     assert step.particles == flt.n <= flt.capacity
-    assert flt.x.size == flt.w.size == flt.capacity  # the dense buffers were given back
+    cloud = flt.particles
+    assert cloud.x.size == cloud.w.size == flt.capacity  # the dense buffers were given back
 
 
 @pytest.mark.parametrize("max_dist", [2.0, 0.3])
@@ -175,12 +176,13 @@ def test_keyed_field_reads_each_cells_own_terms(max_dist):
     params = AmclParams(laser_likelihood_max_dist=max_dist)
     grid = read_maps([REPO / "maps" / "garage.yaml"])[0]
     flt = MapFilter(grid, params, 12.0, seed=1)
-    assert flt.cell_keys.dtype == np.uint8  # few distances: one byte a cell
+    model = flt.sensor
+    assert model.cell_keys.dtype == np.uint8  # few distances: one byte a cell
     args = (params.z_hit, params.z_rand, params.sigma_hit, 12.0)
     far = np.full((1, 1), max_dist, dtype=np.float32)
     for column in (0, 1):
-        want = sensor.score_table(flt.dist, *args, column).ravel()
-        read = flt.cell_terms[flt.cell_keys, column]
+        want = sensor.score_table(model.dist, *args, column).ravel()
+        read = model.cell_terms[model.cell_keys, column]
         assert read[:-1].tolist() == want.tolist()
         assert read[-1] == sensor.score_table(far, *args, column)[0, 0]
 
@@ -203,10 +205,10 @@ def test_headings_carried_through_an_update_are_those_of_the_cloud(model):
         odom = np.array(scan.odom)
         flt.update(old, odom, LaserFrame.build(scan.ranges, scan.geometry, params))
         old = odom
-        n = flt.n
+        cloud, n = flt.particles, flt.n
         # within 2 ulp: the kernels take them from trig.cos_sin
-        np.testing.assert_array_max_ulp(flt.c[:n], np.cos(flt.t[:n]), maxulp=2)
-        np.testing.assert_array_max_ulp(flt.s[:n], np.sin(flt.t[:n]), maxulp=2)
+        np.testing.assert_array_max_ulp(cloud.c[:n], np.cos(cloud.t[:n]), maxulp=2)
+        np.testing.assert_array_max_ulp(cloud.s[:n], np.sin(cloud.t[:n]), maxulp=2)
 
 
 def test_map_evidence_of_a_global_start_matches_the_exact_cloud_average():
@@ -219,7 +221,10 @@ def test_map_evidence_of_a_global_start_matches_the_exact_cloud_average():
     flt = MapFilter(grid, params, range_max, seed=3, evidence_temperature=0.1)
     n = flt.n
     beam = np.empty(n)
-    flt._beam(laser, flt.x[:n].copy(), flt.y[:n].copy(), flt.t[:n].copy(), n, beam, True)
+    cloud = flt.particles
+    flt.evidence.caster.score(
+        laser, cloud.x[:n].copy(), cloud.y[:n].copy(), cloud.t[:n].copy(), n, beam, True
+    )
     tempered = 0.1 * beam
     exact = tempered.max() + math.log(float(np.mean(np.exp(tempered - tempered.max()))))
     step = flt.update(None, np.array(scan.odom), laser)

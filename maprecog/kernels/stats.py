@@ -15,6 +15,15 @@ from maprecog.kernels.jit import kernel
 from maprecog.kernels.resample import _EMPTY, YAW_BINS, bin_key, table_shift, table_slot, unpack_key
 from maprecog.kernels.trig import cos_sin
 
+# The slots of cloud_stats' output.
+BEST_X, BEST_Y, BEST_YAW = 0, 1, 2  # mean of the heaviest cluster
+MEAN_X, MEAN_Y, MEAN_YAW = 3, 4, 5  # mean of the whole set
+VAR_X, VAR_Y, VAR_YAW, COV_XY = 6, 7, 8, 9
+BEST_SHARE = 10  # weight share of the heaviest cluster
+BEST_VAR_X, BEST_VAR_Y = 11, 12
+BINS = 13  # occupied histogram bins
+SUMMARY_SIZE = 14
+
 # Half of the 26 neighbours of a bin: linking each bin to these links all pairs.
 _HALF_NEIGHBOURS = tuple(
     (dx, dy, dt)
@@ -37,16 +46,12 @@ def _find(parent, a):
 def cloud_stats(
     px, py, pt, pc, ps, w, n, keys, parent, slot_of, used, cluster_w, cluster_sums, out
 ):
-    """Fill ``out`` (14 floats) and return the number of clusters.
+    """Fill ``out`` (SUMMARY_SIZE floats, slots named above) and return the number of clusters.
 
     ``pc``, ``ps``: cos and sin of each yaw ``pt``, as the sensor models wrote them.
 
-    out[0:3]: mean (x, y, yaw) of the heaviest cluster; out[3:6]: mean of the
-    whole set; out[6:9]: var x, var y, var yaw; out[9]: cov xy; out[10]: weight
-    share of the heaviest cluster; out[11:13]: its var x and var y; out[13]:
-    the number of occupied histogram bins. Scratch:
-    ``keys`` as in kld_resample, ``parent``/``used``/``cluster_w`` buffers of the
-    table's size, ``slot_of`` (>= n), ``cluster_sums`` (table size, 6). After
+    Scratch: ``keys`` as in kld_resample, ``parent``/``used``/``cluster_w``
+    buffers of the table's size, ``slot_of`` (>= n), ``cluster_sums`` (table size, 6). After
     the hashing pass only the occupied slots (listed in ``used``) are visited.
     """
     keys[:] = _EMPTY
@@ -111,23 +116,23 @@ def cloud_stats(
             ):
                 best = s
     bw = cluster_w[best]
-    out[0] = cluster_sums[best, 0] / bw
-    out[1] = cluster_sums[best, 1] / bw
-    out[2] = math.atan2(cluster_sums[best, 3], cluster_sums[best, 2])
+    out[BEST_X] = cluster_sums[best, 0] / bw
+    out[BEST_Y] = cluster_sums[best, 1] / bw
+    out[BEST_YAW] = math.atan2(cluster_sums[best, 3], cluster_sums[best, 2])
     mx = sx / sw
     my = sy / sw
-    out[3] = mx
-    out[4] = my
-    out[5] = math.atan2(ss, sc)
-    out[6] = max(sxx / sw - mx * mx, 0.0)
-    out[7] = max(syy / sw - my * my, 0.0)
+    out[MEAN_X] = mx
+    out[MEAN_Y] = my
+    out[MEAN_YAW] = math.atan2(ss, sc)
+    out[VAR_X] = max(sxx / sw - mx * mx, 0.0)
+    out[VAR_Y] = max(syy / sw - my * my, 0.0)
     resultant = math.sqrt(sc * sc + ss * ss) / sw
-    out[8] = -2.0 * math.log(max(min(resultant, 1.0), 1e-300))
-    out[9] = sxy / sw - mx * my
-    out[10] = bw / sw
-    out[11] = max(cluster_sums[best, 4] / bw - out[0] * out[0], 0.0)
-    out[12] = max(cluster_sums[best, 5] / bw - out[1] * out[1], 0.0)
-    out[13] = bins
+    out[VAR_YAW] = -2.0 * math.log(max(min(resultant, 1.0), 1e-300))
+    out[COV_XY] = sxy / sw - mx * my
+    out[BEST_SHARE] = bw / sw
+    out[BEST_VAR_X] = max(cluster_sums[best, 4] / bw - out[BEST_X] * out[BEST_X], 0.0)
+    out[BEST_VAR_Y] = max(cluster_sums[best, 5] / bw - out[BEST_Y] * out[BEST_Y], 0.0)
+    out[BINS] = bins
     return clusters
 
 

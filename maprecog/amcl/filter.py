@@ -1,0 +1,164 @@
+"""One AMCL filter on one map: the motion model, the sensor model, the map evidence,
+recovery and the KLD resampler, composed over one particle set.
+
+A :class:`MapFilter` is built once per map; it allocates every buffer up front,
+so an update only calls kernels.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from maprecog.amcl.chunks import ChunkPool, run_in_chunks
+from maprecog.amcl.laser import LaserFrame
+from maprecog.amcl.map_evidence import MapEvidenceEstimator
+from maprecog.amcl.motion_models import OdometryStep, make_motion_model
+from maprecog.amcl.particles import ParticleSet
+from maprecog.amcl.recovery import Recovery
+from maprecog.amcl.resampler import KLDResampler
+from maprecog.amcl.sensor_models import BeamModel, RayCaster, make_sensor_model
+from maprecog.amcl.statistics import CloudStatistics
+from maprecog.config import AmclParams
+from maprecog.errors import MapError
+from maprecog.grid import OccupancyGrid
+from maprecog.kernels import sensor, stats
+
+
+@dataclass(frozen=True)
+class FilterStep:
+    """What one filter update reports."""
+
+    log_evidence: float  # log p(z_t | z_1:t-1, map), tempered beam model
+    fit: float  # best mean log pz per beam (beam model) among the evidence draws
+    bins: int  # histogram bins the cloud occupies
+    particles: int
+    not_free: int  # particles on cells that are not free
+    pose: tuple[float, float, float]  # heaviest cluster mean, map frame
+    covariance: np.ndarray  # 3x3 over x, y, yaw (nav2's /amcl_pose layout)
+
+
+class MapFilter:
+    """AMCL with global (uniform) initialisation on one map.
+
+    The first update scores a dense uniform cloud (``initial_count``) and
+    resamples it to at most the KLD bound's ``capacity``; the dense buffers are
+    then given back.
+    """
+
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        params: AmclParams,
+        range_max: float,
+        seed: int,
+        evidence_temperature: float = 0.1,
+        chunks: ChunkPool | None = None,
+    ) -> None:
+        """``chunks``: a thread pool to split the big loops over (None: this thread only)."""
+        free_cells = np.flatnonzero(grid.free_mask.ravel())
+        if free_cells.size == 0:
+            raise MapError("the map has no free cell to place particles on", path=grid.source)
+        self.grid = grid
+        self.params = params
+        self.chunks = chunks
+        self.capacity = params.particle_budget(grid.free_area)
+        self.sensor = make_sensor_model(grid, params, range_max)
+        self.motion = make_motion_model(params)
+        caster = (
+            self.sensor.caster
+            if isinstance(self.sensor, BeamModel)
+            else RayCaster(grid, params, range_max, cached=False)
+        )
+        self.evidence = MapEvidenceEstimator(caster, evidence_temperature)
+        self.recovery = Recovery(params.recovery_alpha_slow, params.recovery_alpha_fast)
+        self.resampler = KLDResampler(grid, params, self.capacity)
+        self.statistics = CloudStatistics(grid, self.capacity)
+        self.state = np.array([np.uint64(seed)], dtype=np.uint64)
+        self.updates = 0
+        self.update_seconds = 0.0  # wall time of the last update, to balance maps over threads
+        start = params.initial_count(grid.free_area)
+        self.particles = ParticleSet(start)
+        self.particles.start_uniform(
+            self.resampler.free_cells, grid.width, grid.resolution, start, self.state
+        )
+
+    @property
+    def n(self) -> int:
+        """Particles in the cloud."""
+        return self.particles.n
+
+    def cloud(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the particles, (N, 3) x, y, yaw in the map frame (m, rad), and weights."""
+        return self.particles.poses(), self.particles.weights()
+
+    def update(
+        self, odom_old: np.ndarray | None, odom_new: np.ndarray, laser: LaserFrame
+    ) -> FilterStep:
+        """Motion (unless first), sensor, reweight, map evidence, resample (per interval)."""
+        started = time.perf_counter()
+        cloud = self.particles
+        n = cloud.n
+        self._move_and_score(odom_old, odom_new, laser)
+        if not self.sensor.writes_headings:
+            stats.headings(cloud.t, n, cloud.c, cloud.s)
+        filter_evidence = sensor.reweight(cloud.w, cloud.loglik, n)
+        evidence = self.evidence.estimate(
+            cloud, laser, filter_evidence, self.sensor.steering(cloud), self.state, self.chunks
+        )
+        self.recovery.observe(filter_evidence, n)
+        self.updates += 1
+        if self.updates % self.params.resample_interval == 0 or n > self.capacity:
+            random_prob = self.recovery.random_probability
+            self.resampler.resample(cloud, random_prob, self.state)
+            self.sensor.fit_cloud(self.capacity)
+            if random_prob > 0.0:
+                self.recovery.reset()
+        summary = self.statistics.summarise(cloud)
+        self.update_seconds = time.perf_counter() - started
+        return FilterStep(
+            log_evidence=evidence.log_evidence,
+            fit=evidence.fit,
+            bins=summary.bins,
+            particles=cloud.n,
+            not_free=summary.not_free,
+            pose=summary.pose,
+            covariance=summary.covariance,
+        )
+
+    def _move_and_score(
+        self, odom_old: np.ndarray | None, odom_new: np.ndarray, laser: LaserFrame
+    ) -> None:
+        """The motion model (unless first) and the sensor model over the whole cloud.
+
+        Where the sensor model splits into chunks, each chunk is moved and
+        scored in one hand-off to its thread.
+        """
+        cloud = self.particles
+        n = cloud.n
+        model = self.sensor
+        model.prepare(laser)
+        step = None
+        if odom_old is not None:
+            step, self.state = OdometryStep.start(self.motion, odom_old, odom_new, n, self.state)
+
+        def move(a: int, b: int) -> None:
+            step.apply(cloud, a, b)
+
+        def score(a: int, b: int) -> None:
+            model.score(cloud, a, b)
+
+        def move_and_score(a: int, b: int) -> None:
+            step.apply(cloud, a, b)
+            model.score(cloud, a, b)
+
+        if model.min_chunk is None:  # the model scores the whole cloud at once
+            if step is not None:
+                run_in_chunks(self.chunks, n, move)
+            score(0, n)
+        else:
+            run_in_chunks(
+                self.chunks, n, score if step is None else move_and_score, model.min_chunk
+            )

@@ -102,6 +102,7 @@ def evaluate(
     from maprecog.evaluate import evaluate as run_evaluation
     from maprecog.evaluate import find_logs
     from maprecog.io.registry import known_extensions
+    from maprecog.precompile import compile_kernels
     from maprecog.report import evaluation_to_dict, format_evaluation
 
     params = build_run_params(likelihood="evidence", **options)
@@ -113,6 +114,8 @@ def evaluate(
         truth[log] = name
     logs = find_logs(scan_paths, known_extensions())
     variants = list(LIKELIHOODS) if likelihood == "all" else [likelihood]
+    # The workers then load the kernels from numba's cache instead of each compiling them.
+    compile_kernels(params.amcl.laser_model_type)
     with progress_bar(progress, "logs", unit=" logs", total=len(logs)) as bar:
         result = run_evaluation(
             list(map_paths),
@@ -125,6 +128,9 @@ def evaluate(
             reader_options=reader_options(scan_topic, odom_topic, odom_frame, base_frame),
             on_log_done=lambda _log: bar.advance(),
         )
+    for log, warnings in result.warnings.items():
+        for warning in warnings:
+            click.echo(f"Warning: {log}: {warning}", err=True)
     if plot_dir is not None:
         write_plots(result, Path(plot_dir))
     text = None if as_json else format_evaluation(result) + "\n"

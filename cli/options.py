@@ -9,7 +9,7 @@ import threading
 
 import click
 
-from maprecog.config import COV_NORMS, LASER_MODELS, LIKELIHOODS, MOTION_MODELS
+from maprecog.config import COV_NORMS, DECISION_RULES, LASER_MODELS, LIKELIHOODS, MOTION_MODELS
 
 
 def _compose(*decorators):
@@ -187,12 +187,21 @@ belief_options = _compose(
         help="Belief at which the run decides.",
     ),
     click.option(
+        "--decision-rule",
+        type=click.Choice(DECISION_RULES),
+        default="maprecog",
+        show_default=True,
+        help="maprecog: the threshold, and the leading map explained the scan (--min-fit) at "
+        "2 consecutive updates; paper: the threshold alone, as in the paper.",
+    ),
+    click.option(
         "--min-fit",
         type=float,
         default=None,
         metavar="LOGP",
-        help="Decide only when the leading map's best pose has at least this mean log beam "
-        "likelihood per beam (default log 0.5 = -0.69; lower it for very noisy scans).",
+        help="maprecog rule: decide only when the leading map's best pose has at least this "
+        "mean log beam likelihood per beam (default log 0.5 = -0.69; lower it for very noisy "
+        "scans).",
     ),
     click.option(
         "--no-stop",
@@ -241,6 +250,7 @@ def build_run_params(
     threshold,
     min_fit,
     no_stop,
+    decision_rule="maprecog",
 ):
     """RunParams from the defaults, then the params file, then the command line."""
     from maprecog.config import (
@@ -279,11 +289,30 @@ def build_run_params(
         "cov_norm": cov_norm,
         "threshold": threshold,
         "stop": not no_stop,
+        "decision_rule": decision_rule,
     }
     if min_fit is not None:
         belief_values["min_fit"] = min_fit
     belief = BeliefParams(**belief_values)
     return RunParams(amcl=amcl, belief=belief, seed=seed, threads=threads)
+
+
+def compiled_at_first_scan(scans, laser_model_type: str, threads: int, stop_requested):
+    """The scans, with the kernels of this laser model made ready once the first is read.
+
+    On a cold numba cache :func:`maprecog.precompile.compile_kernels` fills it on
+    two processes (``threads`` 1: on this one). The first scan is read first, so a
+    log that cannot be read fails before the compile; a stop requested during the
+    compile ends the stream there.
+    """
+    from maprecog.precompile import compile_kernels
+
+    iterator = iter(scans)
+    for first in iterator:
+        if compile_kernels(laser_model_type, threads, stop_requested).stopped:
+            return
+        yield first
+        yield from iterator
 
 
 class _NoBar:

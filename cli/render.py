@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import click
 from maprecog_cli.common import reports_errors
-from maprecog_cli.options import amcl_options, build_run_params, reader_options, scan_options
+from maprecog_cli.options import (
+    amcl_options,
+    build_run_params,
+    compiled_at_first_scan,
+    reader_options,
+    scan_options,
+)
 
 
 @click.command()
@@ -77,7 +83,13 @@ def render(
     grid = read_map(map_path)
     readers = reader_options(scan_topic, odom_topic, odom_frame, base_frame)
     try:
-        snap = cloud_at(grid, open_scans(scans, scan_format, readers), step, params)
+        stream = compiled_at_first_scan(
+            open_scans(scans, scan_format, readers),
+            params.amcl.laser_model_type,
+            params.threads,
+            lambda: False,
+        )
+        snap = cloud_at(grid, stream, step, params)
     except MaprecogError as exc:
         if exc.path is None:  # the log ended before the step: name the log
             exc.path = str(scans)

@@ -95,7 +95,11 @@ def replay(
             raise DataError(f"{item}: a second run for map {name!r}")
         recorded[name] = read_recorded_run(path, particle_topic, pose_topic)
     belief = BeliefParams(
-        likelihood=likelihood, cov_norm=cov_norm, threshold=threshold, stop=not no_stop
+        likelihood=likelihood,
+        cov_norm=cov_norm,
+        threshold=threshold,
+        stop=not no_stop,
+        decision_rule="paper",  # recorded clouds carry no scan fit
     )
     result = replay_recorded(grids, recorded, belief)
     for warning in result.warnings:

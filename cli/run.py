@@ -11,6 +11,7 @@ from maprecog_cli.options import (
     amcl_options,
     belief_options,
     build_run_params,
+    compiled_at_first_scan,
     interrupt_requests,
     likelihood_option,
     maps_option,
@@ -88,7 +89,9 @@ def run(
         # leaves the history out and memory stays bounded on an endless stream.
         result = recognise(
             grids,
-            bar.wrap(stream),
+            compiled_at_first_scan(
+                bar.wrap(stream), params.amcl.laser_model_type, params.threads, pressed
+            ),
             params,
             on_step=emit_step if jsonl else None,
             keep_history=not jsonl or plot is not None,

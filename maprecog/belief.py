@@ -10,16 +10,29 @@ Likelihoods (``--likelihood``):
   evidence    p(z_t | z_1:t-1, map), the filter's marginal scan likelihood
 with f = (particles not on free cells + 1) / (N + 1) and ||Sigma|| a norm of
 the x, y, yaw covariance (``--cov-norm``).
+
+Decision rules (``--decision-rule``):
+  maprecog  the leading map's belief reaches the threshold and that map has
+            explained the scan (fit >= min_fit) at EXPLAINED_UPDATES
+            consecutive updates
+  paper     the leading map's belief reaches the threshold
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
+from maprecog.config import BeliefParams
+from maprecog.results import MapStep
+
 # Keeps log(1/||Sigma||) finite when a cloud collapses onto one pose.
 _MIN_NORM = 1e-12
+# Under maprecog's rule, a run decides once the leading map has explained the
+# scan at this many consecutive updates: one lucky fit is not enough.
+EXPLAINED_UPDATES = 2
 
 
 def covariance_norm(cov: np.ndarray, kind: str) -> float:
@@ -60,6 +73,22 @@ def log_likelihood(kind: str, f: float, cov_norm: float, log_evidence: float) ->
     raise ValueError(kind)
 
 
+def map_step(
+    belief: BeliefParams,
+    not_free: int,
+    particles: int,
+    covariance: np.ndarray,
+    log_evidence: float,
+    fit: float,
+    bins: int | None,
+) -> MapStep:
+    """One map's observation for the belief, from what its filter (or a recording) reports."""
+    f = invalid_fraction(not_free, particles)
+    norm = covariance_norm(covariance, belief.cov_norm)
+    log_l = log_likelihood(belief.likelihood, f, norm, log_evidence)
+    return MapStep(f, norm, particles, log_l, log_evidence, fit, bins)
+
+
 class MapBelief:
     """Log-space belief over maps, uniform prior."""
 
@@ -78,30 +107,30 @@ class MapBelief:
         return np.exp(self.log_belief)
 
 
-# A run decides once the leading map has explained the scan (fit >= min_fit)
-# at this many consecutive updates: one lucky fit is not enough.
-EXPLAINED_UPDATES = 2
-
-
 class BeliefTracker:
-    """The belief over maps and the decision rule, fed one update at a time.
+    """The belief over maps and the decision rule, fed one update of every map at a time.
 
-    The run decides at the first update where the leading map's belief reaches
-    ``threshold`` and that map has explained the scan (its best pose's mean log
-    pz per beam >= ``min_fit``) at ``explained_updates`` consecutive updates. With
-    ``stop`` the belief freezes once decided, as in the paper.
+    ``rule`` "maprecog": decide at the first update where the leading map's
+    belief reaches ``threshold`` and that map has explained the scan (its best
+    pose's mean log pz per beam >= ``min_fit``) at ``explained_updates``
+    consecutive updates. "paper": decide when the leading belief reaches the
+    threshold. With ``stop`` the belief freezes once decided, as in the paper.
     """
 
     def __init__(
         self,
         n_maps: int,
         threshold: float,
-        min_fit: float,
-        stop: bool,
+        rule: str = "maprecog",
+        min_fit: float = -math.inf,
+        stop: bool = True,
         explained_updates: int = EXPLAINED_UPDATES,
     ) -> None:
+        if rule not in ("maprecog", "paper"):
+            raise ValueError(rule)
         self.belief = MapBelief(n_maps)
         self.threshold = threshold
+        self.rule = rule
         self.min_fit = min_fit
         self.stop = stop
         self.explained_updates = explained_updates
@@ -110,8 +139,36 @@ class BeliefTracker:
         self._leader = -1
         self._explained = 0
 
+    @classmethod
+    def for_params(cls, n_maps: int, belief: BeliefParams) -> BeliefTracker:
+        """The tracker of a run with these belief parameters."""
+        return cls(n_maps, belief.threshold, belief.decision_rule, belief.min_fit, belief.stop)
+
+    def observe(
+        self, steps: Sequence[MapStep], blind: bool = False, likelihood: str | None = None
+    ) -> np.ndarray:
+        """Fold in one update of every map; return the probabilities after it.
+
+        ``likelihood``: the variant to score the steps with (None: each step's
+        own ``log_likelihood``, the run's). A ``blind`` update (the scan had no
+        valid beam) leaves the belief as it is and explains nothing: no return at
+        all is a sensor problem more often than open space.
+        """
+        if blind:
+            logs = np.zeros(len(steps))
+            fits = np.full(len(steps), -math.inf)
+        else:
+            if likelihood is None:
+                logs = np.array([m.log_likelihood for m in steps])
+            else:
+                logs = np.array(
+                    [log_likelihood(likelihood, m.f, m.cov_norm, m.log_evidence) for m in steps]
+                )
+            fits = np.array([m.fit for m in steps])
+        return self.update(logs, fits)
+
     def update(self, log_likelihoods: np.ndarray, fits: np.ndarray) -> np.ndarray:
-        """Fold in one filter update of every map; return the probabilities after it."""
+        """Fold in every map's log-likelihood and fit of one update; return the probabilities."""
         self.updates += 1
         if self.decided_at is None or not self.stop:
             probs = self.belief.update(log_likelihoods)
@@ -123,13 +180,12 @@ class BeliefTracker:
             self._leader = best
         else:
             self._leader, self._explained = -1, 0
-        if (
-            self.decided_at is None
-            and probs[best] >= self.threshold
-            and self._explained >= self.explained_updates
-        ):
+        if self.decided_at is None and probs[best] >= self.threshold and self._decides():
             self.decided_at = self.updates
         return probs
+
+    def _decides(self) -> bool:
+        return self.rule == "paper" or self._explained >= self.explained_updates
 
     @property
     def probabilities(self) -> np.ndarray:

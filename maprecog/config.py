@@ -19,6 +19,7 @@ from maprecog.errors import ConfigError
 LASER_MODELS = ("likelihood_field", "beam", "likelihood_field_prob")
 MOTION_MODELS = ("differential", "omnidirectional")
 LIKELIHOODS = ("full", "covariance", "invalid", "evidence")
+DECISION_RULES = ("maprecog", "paper")
 COV_NORMS = ("diag", "frobenius", "trace", "det")
 # Hard cap on one map's particles (about 200 MB of buffers).
 PARTICLE_LIMIT = 2_000_000
@@ -140,6 +141,10 @@ class AmclParams:
                 f"{name} must be a finite number >= 0, not {getattr(self, name)!r}",
             )
         _check(self.z_hit + self.z_rand > 0, "z_hit + z_rand must be > 0")
+        _check(
+            self.recovery_alpha_slow <= 1 and self.recovery_alpha_fast <= 1,
+            "recovery_alpha_slow and recovery_alpha_fast must be in [0, 1]",
+        )
         _check(_finite(self.sigma_hit) and self.sigma_hit > 0, "sigma_hit must be > 0")
         _check(
             _finite(self.laser_likelihood_max_dist) and self.laser_likelihood_max_dist > 0,
@@ -238,6 +243,9 @@ class BeliefParams:
     # hypothesis has a mean log pz per beam of at least this (log 0.5: a
     # geometric-mean beam likelihood of 0.5 under the beam model).
     min_fit: float = math.log(0.5)
+    # "maprecog": the threshold and min_fit at consecutive updates; "paper": the
+    # threshold alone (see maprecog.belief).
+    decision_rule: str = "maprecog"
 
     def __post_init__(self) -> None:
         _check(self.likelihood in LIKELIHOODS, f"likelihood must be one of {LIKELIHOODS}")
@@ -245,6 +253,10 @@ class BeliefParams:
         _check(0.5 < self.threshold <= 1.0, "threshold must be in (0.5, 1]")
         _check(0 < self.evidence_temperature <= 1.0, "evidence_temperature must be in (0, 1]")
         _check(_finite(self.min_fit) and self.min_fit <= 0, "min_fit must be a number <= 0")
+        _check(
+            self.decision_rule in DECISION_RULES,
+            f"decision_rule must be one of {DECISION_RULES}, not {self.decision_rule!r}",
+        )
 
 
 @dataclass(frozen=True)

@@ -21,10 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from maprecog.belief import BeliefTracker, log_likelihood
+from maprecog.belief import BeliefTracker
 from maprecog.config import LIKELIHOODS, RunParams
 from maprecog.errors import MaprecogError, ScanLogError
-from maprecog.recognise import Recognition, recognise
+from maprecog.recognise import recognise
+from maprecog.results import Recognition, ranking
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,7 @@ class Evaluation:
     runs: list[VariantRun]
     params: RunParams
     results: dict[str, Recognition] | None = None  # per log, when asked for (keep_results)
+    warnings: dict[str, list[str]] = dataclasses.field(default_factory=dict)  # per log, if any
 
     def runs_of(self, likelihood: str) -> list[VariantRun]:
         return [r for r in self.runs if r.likelihood == likelihood]
@@ -166,31 +168,22 @@ def normalise_overrides(pairs: dict[str, str], logs: Sequence[str], maps: Sequen
 
 def replay(result: Recognition, likelihood: str, params: RunParams) -> VariantRun:
     """The decision and the belief trace of one likelihood on a finished run's history."""
-    b = params.belief
     names = result.maps
-    tracker = BeliefTracker(len(names), b.threshold, b.min_fit, b.stop)
+    tracker = BeliefTracker.for_params(len(names), params.belief)
     trace = np.empty((len(result.history), len(names)))
     for k, record in enumerate(result.history):
         steps = [record.maps[n] for n in names]
-        logs = np.array(
-            [log_likelihood(likelihood, m.f, m.cov_norm, m.log_evidence) for m in steps]
-        )
-        fits = np.array([m.fit for m in steps])
-        if record.blind:  # as the run did: a scan with no valid beam leaves the belief alone
-            logs[:] = 0.0
-            fits[:] = -np.inf
-        trace[k] = tracker.update(logs, fits)
-    final = tracker.probabilities
-    ranking = sorted(zip(names, map(float, final), strict=True), key=lambda i: (-i[1], i[0]))
+        trace[k] = tracker.observe(steps, record.blind, likelihood)
+    final = ranking(dict(zip(names, map(float, tracker.probabilities), strict=True)))
     return VariantRun(
         log="",
         truth=None,
         likelihood=likelihood,
-        winner=ranking[0][0] if result.history else None,
+        winner=final[0][0] if result.history else None,
         decided=tracker.decided_at is not None,
         steps=tracker.decided_at,
         updates=len(result.history),
-        ranking=ranking,
+        ranking=final,
         beliefs=trace,
     )
 
@@ -215,7 +208,12 @@ def _run_log(
     reader_options,
     keep_result: bool = False,
 ):
-    """One log, all variants; errors come back as text (exceptions lose their fields)."""
+    """One log, all variants: (runs, the run's warnings, the run if kept).
+
+    Errors come back as text (exceptions lose their fields on the way from a
+    worker process). A warning (a blind scan, a robot that never moved, a
+    cut-off last row) is the log's, and does not stop the evaluation.
+    """
     from maprecog.io.registry import open_scans
 
     try:
@@ -224,13 +222,11 @@ def _run_log(
         return str(err)
     except OSError as err:
         return f"{err.filename or log}: {err.strerror or err}"
-    if result.warnings:
-        return f"{log}: {result.warnings[0]}"
     runs = [
         dataclasses.replace(replay(result, v, replay_params), log=log, truth=truth)
         for v in variants
     ]
-    return runs, (result if keep_result else None)
+    return runs, result.warnings, (result if keep_result else None)
 
 
 def evaluate(
@@ -239,15 +235,17 @@ def evaluate(
     params: RunParams,
     variants: Sequence[str] = ("evidence",),
     truth: dict[str, str] | None = None,
-    workers: int = 0,
+    workers: int = 1,
     scan_format: str | None = None,
     reader_options=None,
     on_log_done: Callable[[str], None] | None = None,
     keep_results: bool = False,
 ) -> Evaluation:
-    """Run every log against all maps (``workers`` processes, 0: one per core).
+    """Run every log against all maps, here (``workers`` 1) or in ``workers`` processes
+    (0: one per core).
 
-    A bad log stops the evaluation with its one-line error (MaprecogError).
+    A bad log stops the evaluation with its one-line error (MaprecogError); a
+    log's warnings are kept in ``Evaluation.warnings`` and the evaluation goes on.
     ``keep_results`` keeps each log's full run (every update of every map), for
     replaying it under another decision rule with :func:`replay`.
     """
@@ -302,7 +300,8 @@ def evaluate(
         variants=list(variants),
         runs=[run for log in logs for run in outcomes[log][0]],
         params=params,
-        results={log: outcomes[log][1] for log in logs} if keep_results else None,
+        results={log: outcomes[log][2] for log in logs} if keep_results else None,
+        warnings={log: outcomes[log][1] for log in logs if outcomes[log][1]},
     )
 
 

@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from maprecog.belief import BeliefTracker, covariance_norm, invalid_fraction, log_likelihood
+from maprecog.belief import BeliefTracker, map_step
 from maprecog.config import BeliefParams, RunParams
 from maprecog.errors import MaprecogError, ScanLogError
 from maprecog.grid import OccupancyGrid
 from maprecog.kernels.field import count_not_free
-from maprecog.recognise import MapStep, Recognition, StepRecord
+from maprecog.results import Recognition, StepRecord
 
 _PARTICLES = re.compile(r"particles_(\d+)\.csv")
 # Covariance rows/columns of x, y and yaw in ROS's 6 x 6 (x, y, z, roll, pitch, yaw).
@@ -154,16 +154,21 @@ def replay_recorded(
     belief: BeliefParams | None = None,
 ) -> Recognition:
     """The belief over ``grids`` from one recorded run per map, update by update."""
-    belief = belief or BeliefParams(likelihood="full")
+    belief = belief or BeliefParams(likelihood="full", decision_rule="paper")
     if belief.likelihood == "evidence":
         raise MaprecogError(
             "recorded runs carry no scan likelihood: use --likelihood full, covariance or invalid"
+        )
+    if belief.decision_rule != "paper":
+        raise MaprecogError(
+            "recorded runs carry no scan fit: replay decides by the paper's rule "
+            "(--decision-rule paper)"
         )
     names = [g.name for g in grids]
     missing = [n for n in names if n not in runs]
     if missing:
         raise MaprecogError(f"no recorded run for map(s) {', '.join(missing)}")
-    tracker = BeliefTracker(len(names), belief.threshold, -math.inf, belief.stop, 1)
+    tracker = BeliefTracker.for_params(len(names), belief)
     iterators = [iter(runs[n]) for n in names]
     history: list[StepRecord] = []
     warnings: list[str] = []
@@ -178,15 +183,20 @@ def replay_recorded(
                     "the others' later updates are ignored"
                 )
             break
-        per_map = {}
-        logs = np.empty(len(names))
-        for i, (grid, u) in enumerate(zip(grids, updates, strict=True)):
-            n = len(u.particles)
-            f = invalid_fraction(not_free_count(grid, u.particles), n)
-            norm = covariance_norm(u.covariance[np.ix_(_XY_YAW, _XY_YAW)], belief.cov_norm)
-            logs[i] = log_likelihood(belief.likelihood, f, norm, math.nan)
-            per_map[grid.name] = MapStep(f, norm, n, float(logs[i]), math.nan, math.nan, None)
-        probs = tracker.update(logs, np.zeros(len(names)))
+        steps = [
+            map_step(
+                belief,
+                not_free_count(grid, u.particles),
+                len(u.particles),
+                u.covariance[np.ix_(_XY_YAW, _XY_YAW)],
+                math.nan,
+                math.nan,
+                None,
+            )  # fmt: skip
+            for grid, u in zip(grids, updates, strict=True)
+        ]
+        per_map = dict(zip(names, steps, strict=True))
+        probs = tracker.observe(steps)
         history.append(
             StepRecord(
                 step=tracker.updates,

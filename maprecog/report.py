@@ -12,7 +12,7 @@ import math
 import statistics
 from typing import IO
 
-from maprecog.recognise import Recognition, StepRecord
+from maprecog.results import Recognition, StepRecord
 
 SCHEMA_VERSION = 1
 
@@ -184,6 +184,7 @@ def evaluation_to_dict(evaluation) -> dict:
             for r in evaluation.runs
         ],
         "summary": summary,
+        "warnings": {log: list(w) for log, w in evaluation.warnings.items()},
         "table1": table1,
         "table2": table2,
     }

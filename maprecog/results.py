@@ -1,0 +1,59 @@
+"""The result types of a recognition: one map's step, one update of all maps, a run."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from maprecog.config import RunParams
+
+
+@dataclass(frozen=True)
+class MapStep:
+    """One map's part of one update: what its filter reported, as the belief reads it."""
+
+    f: float  # (particles not on free cells + 1) / (N + 1)
+    cov_norm: float  # ||Sigma|| of the pose covariance
+    particles: int
+    log_likelihood: float  # of this update, under the run's likelihood
+    log_evidence: float  # log p(z_t | z_1:t-1, map)
+    fit: float  # best mean log pz per beam among the evidence draws (beam model)
+    bins: int | None  # histogram bins the cloud occupies (None: not known, replayed runs)
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One filter update of all maps, and the belief after it."""
+
+    step: int
+    stamp: float
+    scan_index: int
+    beliefs: dict[str, float]
+    maps: dict[str, MapStep]
+    blind: bool = False  # the scan had no valid beam, so the belief was left as it was
+
+
+@dataclass
+class Recognition:
+    """The outcome of a run."""
+
+    maps: list[str]
+    beliefs: dict[str, float]
+    decided: bool
+    steps: int | None  # filter updates until the decision (None when undecided)
+    updates: int  # filter updates run in all
+    scans: int
+    winner: str | None
+    pose: dict | None  # winner's pose in its map's world frame, with covariance
+    params: RunParams
+    history: list[StepRecord] = field(default_factory=list)
+    interrupted: bool = False
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def ranking(self) -> list[tuple[str, float]]:
+        return ranking(self.beliefs)
+
+
+def ranking(beliefs: dict[str, float]) -> list[tuple[str, float]]:
+    """(map, belief) from the most to the least likely; ties by name."""
+    return sorted(beliefs.items(), key=lambda item: (-item[1], item[0]))

@@ -347,15 +347,7 @@ def test_differential_motion_cloud_has_the_moments_of_nav2s_model(old, new):
     "alphas",
     [
         (0.1, 0.05, 0.3, 0.1, 0.2),
-        pytest.param(
-            (0.3, 0.05, 0.2, 0.02, 0.1),
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="sample_omnidirectional weights rotation by alpha1 in the translation "
-                "and strafe noise and by alpha4 in the rotation noise (ROS 1 amcl's omni "
-                "model); nav2's OmniMotionModel has alpha4 and alpha1 the other way round",
-            ),
-        ),
+        (0.3, 0.05, 0.2, 0.02, 0.1),
     ],
     ids=["alpha1 = alpha4", "alpha1 != alpha4"],
 )

@@ -118,9 +118,11 @@ def _omni_noise(old, new, alpha1, alpha2, alpha3, alpha4, alpha5):
     dy = new[1] - old[1]
     rot = angle_diff(new[2], old[2])
     trans = math.sqrt(dx * dx + dy * dy)
-    sd_trans = math.sqrt(alpha3 * trans * trans + alpha1 * rot * rot)
-    sd_rot = math.sqrt(alpha4 * rot * rot + alpha2 * trans * trans)
-    sd_strafe = math.sqrt(alpha1 * rot * rot + alpha5 * trans * trans)
+    # nav2's OmniMotionModel: alpha4 (translation noise from rotation) in the
+    # translation and strafe terms, alpha1 (rotation noise from rotation) in the rotation.
+    sd_trans = math.sqrt(alpha3 * trans * trans + alpha4 * rot * rot)
+    sd_rot = math.sqrt(alpha1 * rot * rot + alpha2 * trans * trans)
+    sd_strafe = math.sqrt(alpha4 * rot * rot + alpha5 * trans * trans)
     bearing = angle_diff(math.atan2(dy, dx), old[2])
     return trans, rot, bearing, sd_trans, sd_rot, sd_strafe
 

@@ -37,6 +37,7 @@ from harness import (
 )
 
 from maprecog.amcl import LaserFrame, MapFilter, model_range_limits
+from maprecog.amcl.chunks import ChunkPool
 from maprecog.config import AmclParams
 from maprecog.io.csvlog import read_csv_log
 from maprecog.io.mapserver import read_map
@@ -205,11 +206,8 @@ def likelihood_field_update_row(settings: Settings, building: Building) -> Row:
     with ThreadPoolExecutor(2) as pool:
         filters = {}
         for label in labels:
-            chunks = (pool, 2) if label.endswith("2") else None
-            flt = make_filter(building, "likelihood_field", particles, chunks=chunks)
-            if label.startswith("AMCL"):
-                flt = filter_seams.without_map_evidence(flt)
-            filters[label] = flt
+            chunks = ChunkPool(pool, 2) if label.endswith("2") else None
+            filters[label] = make_filter(building, "likelihood_field", particles, chunks=chunks)
         old = None
         for i, scan in enumerate(building.scans):
             odom = np.array(scan.odom, dtype=np.float64)
@@ -219,7 +217,10 @@ def likelihood_field_update_row(settings: Settings, building: Building) -> Row:
                 flt = filters[label]
                 frame = LaserFrame.build(scan.ranges, scan.geometry, flt.params)
                 start = time.perf_counter()
-                flt.update(old, odom, frame)
+                if label.startswith("AMCL"):
+                    filter_seams.amcl_update(flt, old, odom, frame)
+                else:
+                    flt.update(old, odom, frame)
                 took = time.perf_counter() - start
                 if i >= settings.warmup_scans:
                     times[label].append(took)

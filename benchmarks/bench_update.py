@@ -48,13 +48,15 @@ def full_update_rows(settings: Settings, building: Building) -> list[Row]:
             nav = nav2.Nav2Filter(building.grid, particles, params, building.start_pose, seed=1)
             nav_scans = [nav.scan(s.ranges, s.geometry) for s in building.scans]
         ours, theirs, counts = [], [], set()
+        last = None
         for i in range(len(building.scans)):
             old = odoms[i - 1] if i else None
             took = {}
             for side in ("ours", "nav2") if i % 2 == 0 else ("nav2", "ours"):
                 start = time.perf_counter()
                 if side == "ours":
-                    counts.add(flt.update(old, odoms[i], frames[i]).particles)
+                    last = flt.update(old, odoms[i], frames[i])
+                    counts.add(last.particles)
                 elif nav is not None:
                     nav.update(nav_scans[i], odoms[i])
                 took[side] = time.perf_counter() - start
@@ -63,7 +65,7 @@ def full_update_rows(settings: Settings, building: Building) -> list[Row]:
                 theirs.append(took["nav2"])
         truth = building.scans[-1].gt
         ours_ms = median_ms(ours)
-        ours_error = pose_error(building.grid, flt.summary[:2], truth)
+        ours_error = pose_error(building.grid, last.pose[:2], truth)
         beams = frames[-1].ranges.size
         counted = ",".join(str(c) for c in sorted(counts))
         notes = f"{len(ours)} scans; maprecog N={counted}, {beams} beams"

@@ -20,32 +20,28 @@ from pathlib import Path
 
 import numpy as np
 
-from maprecog.belief import BeliefTracker, log_likelihood
+from maprecog.belief import BeliefTracker
 from maprecog.config import RunParams
 from maprecog.evaluate import evaluate, find_logs
 
 REPO = Path(__file__).resolve().parents[1]
-RULES = {
-    "belief only": (-1000.0, 1),
-    "fit >= -0.92 once": (-0.92, 1),
-    "fit >= -0.92 twice (the former default)": (-0.92, 2),
-    "fit >= -0.92 three times": (-0.92, 3),
-    "fit >= -0.8 twice": (-0.8, 2),
-    "fit >= -0.69 once": (math.log(0.5), 1),
-    "fit >= -0.69 twice (default)": (math.log(0.5), 2),
+RULES = {  # name: (decision rule, min_fit, explained updates)
+    "belief only (the paper's rule)": ("paper", -math.inf, 1),
+    "fit >= -0.92 once": ("maprecog", -0.92, 1),
+    "fit >= -0.92 twice": ("maprecog", -0.92, 2),
+    "fit >= -0.92 three times": ("maprecog", -0.92, 3),
+    "fit >= -0.8 twice": ("maprecog", -0.8, 2),
+    "fit >= -0.69 once": ("maprecog", math.log(0.5), 1),
+    "fit >= -0.69 twice (maprecog's default)": ("maprecog", math.log(0.5), 2),
 }
 
 
-def decide(result, min_fit: float, explained: int, threshold: float = 0.95):
-    """(winner, decided) of one recorded run under one rule, with the evidence likelihood."""
+def decide(result, rule: str, min_fit: float, explained: int, threshold: float = 0.95):
+    """(winner, decided at) of one recorded run under one rule, with the evidence likelihood."""
     names = result.maps
-    tracker = BeliefTracker(len(names), threshold, min_fit, True, explained)
+    tracker = BeliefTracker(len(names), threshold, rule, min_fit, True, explained)
     for record in result.history:
-        steps = [record.maps[n] for n in names]
-        logs = np.array(
-            [log_likelihood("evidence", m.f, m.cov_norm, m.log_evidence) for m in steps]
-        )
-        tracker.update(logs, np.array([m.fit for m in steps]))
+        tracker.observe([record.maps[n] for n in names], record.blind, "evidence")
     winner = names[int(np.argmax(tracker.probabilities))] if result.history else None
     return winner, tracker.decided_at
 
@@ -70,17 +66,17 @@ def main() -> None:
         for seed in seeds:
             ev = evaluate([str(maps)], logs, RunParams(seed=seed), keep_results=True)
             truths = {r.log: r.truth for r in ev.runs}
-            for rule, (min_fit, explained) in RULES.items():
+            for name, (rule, min_fit, explained) in RULES.items():
                 right = wrong = 0
                 steps = []
                 for log, result in ev.results.items():
-                    winner, at = decide(result, min_fit, explained)
+                    winner, at = decide(result, rule, min_fit, explained)
                     right += winner == truths[log]
                     if at is not None:
                         steps.append(at)
                         wrong += winner != truths[log]
                 median = statistics.median(steps) if steps else float("nan")
-                cells.setdefault((rule, label), []).append((right, len(logs), wrong, median))
+                cells.setdefault((name, label), []).append((right, len(logs), wrong, median))
     print(f"seeds {seeds}; {time.time() - started:.0f} s")
     print(
         "| rule | "

@@ -39,7 +39,6 @@ PAPER_STEPS = {
     "turtle_world": 1,
     "obstacle_world": 1,
 }
-PAPER_RULE_MIN_FIT = -1000.0  # no fit check: the belief threshold alone decides
 
 
 def _fmt(value) -> str:
@@ -185,7 +184,7 @@ def main() -> int:
         old.unlink()
     started = time.time()
     params = RunParams(seed=a.seed)
-    paper_rule = dataclasses.replace(params, belief=BeliefParams(min_fit=PAPER_RULE_MIN_FIT))
+    paper_rule = dataclasses.replace(params, belief=BeliefParams(decision_rule="paper"))
 
     def both(maps: Path, scans) -> tuple[Evaluation, Evaluation]:
         logs = find_logs(scans, [".csv"])
@@ -279,8 +278,7 @@ def render_report(sets, clouds, figures, bias, a, elapsed) -> str:
         "that map has explained the scan (mean log beam likelihood per beam >= "
         f"log {math.exp(BeliefParams().min_fit):g})",
         "at two consecutive updates. *paper rule*: the belief threshold alone",
-        f"(`--min-fit {PAPER_RULE_MIN_FIT:g}`; the leader must still lead at two consecutive",
-        "updates, so no run decides at update 1).",
+        "(`--decision-rule paper`).",
         "",
     ]
     for label, (ours, paper) in sets.items():

@@ -20,7 +20,7 @@ from maprecog.amcl.particles import ParticleSet
 from maprecog.amcl.recovery import Recovery
 from maprecog.amcl.resampler import KLDResampler
 from maprecog.amcl.sensor_models import BeamModel, RayCaster, make_sensor_model
-from maprecog.amcl.statistics import CloudStatistics
+from maprecog.amcl.statistics import CloudStatistics, CloudSummary
 from maprecog.config import AmclParams
 from maprecog.errors import MapError
 from maprecog.grid import OccupancyGrid
@@ -99,34 +99,52 @@ class MapFilter:
     ) -> FilterStep:
         """Motion (unless first), sensor, reweight, map evidence, resample (per interval)."""
         started = time.perf_counter()
-        cloud = self.particles
-        n = cloud.n
-        self._move_and_score(odom_old, odom_new, laser)
-        if not self.sensor.writes_headings:
-            stats.headings(cloud.t, n, cloud.c, cloud.s)
-        filter_evidence = sensor.reweight(cloud.w, cloud.loglik, n)
+        n = self.n
+        filter_evidence = self.move_and_score(odom_old, odom_new, laser)
         evidence = self.evidence.estimate(
-            cloud, laser, filter_evidence, self.sensor.steering(cloud), self.state, self.chunks
+            self.particles,
+            laser,
+            filter_evidence,
+            self.sensor.steering(self.particles),
+            self.state,
+            self.chunks,
         )
         self.recovery.observe(filter_evidence, n)
-        self.updates += 1
-        if self.updates % self.params.resample_interval == 0 or n > self.capacity:
-            random_prob = self.recovery.random_probability
-            self.resampler.resample(cloud, random_prob, self.state)
-            self.sensor.fit_cloud(self.capacity)
-            if random_prob > 0.0:
-                self.recovery.reset()
-        summary = self.statistics.summarise(cloud)
+        summary = self.resample_and_summarise()
         self.update_seconds = time.perf_counter() - started
         return FilterStep(
             log_evidence=evidence.log_evidence,
             fit=evidence.fit,
             bins=summary.bins,
-            particles=cloud.n,
+            particles=self.n,
             not_free=summary.not_free,
             pose=summary.pose,
             covariance=summary.covariance,
         )
+
+    def move_and_score(
+        self, odom_old: np.ndarray | None, odom_new: np.ndarray, laser: LaserFrame
+    ) -> float:
+        """The motion model (unless ``odom_old`` is None), the sensor model and the
+        reweighting; return the log of the filter's normaliser, log sum w_prior p(z | x).
+        """
+        cloud = self.particles
+        self._move_and_score(odom_old, odom_new, laser)
+        if not self.sensor.writes_headings:
+            stats.headings(cloud.t, cloud.n, cloud.c, cloud.s)
+        return sensor.reweight(cloud.w, cloud.loglik, cloud.n)
+
+    def resample_and_summarise(self) -> CloudSummary:
+        """Count the update; resample (every ``resample_interval`` updates, or when the
+        cloud exceeds the capacity), with recovery's random share; summarise the cloud."""
+        self.updates += 1
+        if self.updates % self.params.resample_interval == 0 or self.n > self.capacity:
+            random_prob = self.recovery.random_probability
+            self.resampler.resample(self.particles, random_prob, self.state)
+            self.sensor.fit_cloud(self.capacity)
+            if random_prob > 0.0:
+                self.recovery.reset()
+        return self.statistics.summarise(self.particles)
 
     def _move_and_score(
         self, odom_old: np.ndarray | None, odom_new: np.ndarray, laser: LaserFrame

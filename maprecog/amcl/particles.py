@@ -40,6 +40,12 @@ class ParticleSet:
         self.n = count
         self.w[:count] = 1.0 / count
 
+    def assign(self, x: np.ndarray, y: np.ndarray, t: np.ndarray, w: np.ndarray) -> None:
+        """Make the first ``x.size`` slots the cloud: poses (map frame) and normalised weights."""
+        n = x.size
+        self.x[:n], self.y[:n], self.t[:n], self.w[:n] = x, y, t, w
+        self.n = n
+
     def take(self, poses: tuple[np.ndarray, ...], count: int) -> tuple[np.ndarray, ...]:
         """Adopt resampled ``poses`` (x, y, t, c, s) with equal weights; give back the old ones.
 

@@ -2,7 +2,8 @@
 
 AMCL runs on every candidate map over the same scans and odometry, and a
 Bayesian belief over the maps decides. The public entry points are re-exported
-here and imported lazily, so ``import maprecog`` does not load numba.
+here and imported lazily, so ``import maprecog`` does not load numba. The library
+starts no process unless asked (``compile_kernels``, ``evaluate`` with workers).
 """
 
 from __future__ import annotations
@@ -19,8 +20,10 @@ _EXPORTS = {
     "read_csv_log": "maprecog.io.csvlog",
     "write_csv_log": "maprecog.io.csvlog",
     "recognise": "maprecog.recognise",
+    "compile_kernels": "maprecog.precompile",
+    "evaluate": "maprecog.evaluate",
     "Recogniser": "maprecog.recognise",
-    "Recognition": "maprecog.recognise",
+    "Recognition": "maprecog.results",
     "AmclParams": "maprecog.config",
     "BeliefParams": "maprecog.config",
     "RunParams": "maprecog.config",

@@ -8,9 +8,8 @@ taking the next kernel of the list in turn with this one, and the run then
 loads what it compiled. With a warm cache nothing is started.
 
 The list (``kernel_signatures.SIGNATURES``) holds the signatures a run of each
-laser model compiles, in the order the run needs them, with the time each took
-to compile; a kernel missing from it still compiles on demand, as without this
-module.
+laser model compiles, in the order to compile them; a kernel missing from it
+still compiles on demand, as without this module.
 """
 
 from __future__ import annotations
@@ -39,31 +38,20 @@ class CompileReport:
     stopped: bool = False  # a stop was requested before the list was done
 
 
-def _listed(laser_model_type: str) -> list[tuple[tuple[str, str, str], float]]:
-    """((module, function, signature), listed compile seconds) of this laser model, in order."""
-    return [
-        ((module, function, signature), seconds)
-        for models, module, function, signature, seconds in SIGNATURES
-        if laser_model_type in models.split(",")
-    ]
-
-
 def kernel_entries(laser_model_type: str) -> list[tuple[str, str, str]]:
-    """(module, function, signature) of the kernels a run of this laser model compiles, in order."""
-    return [entry for entry, _ in _listed(laser_model_type)]
-
-
-def compile_order(laser_model_type: str) -> list[tuple[str, str, str]]:
-    """The entries as a cold start compiles them: the first (the cache probe), then the
-    others by their listed compile time, longest first.
+    """(module, function, signature) of the kernels a run of this laser model compiles,
+    in the order a cold start compiles them: the first (the cache probe, the first
+    kernel a run calls), then the others longest compile first.
 
     Both processes take the next entry in this order, so the last ones are
     short and neither waits long for the other at the end. A kernel compiles
     its helpers with it; their own entries, later, find them done.
     """
-    listed = _listed(laser_model_type)
-    rest = sorted(listed[1:], key=lambda item: -item[1])
-    return [entry for entry, _ in listed[:1] + rest]
+    return [
+        (module, function, signature)
+        for models, module, function, signature in SIGNATURES
+        if laser_model_type in models.split(",")
+    ]
 
 
 def _compile(entry: tuple[str, str, str]) -> bool:
@@ -126,7 +114,7 @@ def compile_kernels(
     The first entry is compiled (or loaded) here; if it was not in the cache,
     the rest are compiled before this returns: with two processes (``processes``
     0: two if there are two CPUs), a helper process and this one take the next
-    entry of :func:`compile_order` in turn. When the cache holds nothing of the
+    entry of :func:`kernel_entries` in turn. When the cache holds nothing of the
     first entry's kernel, the helper starts before it. With a warm cache, or
     numba's JIT disabled, nothing more is done and the kernels load when first
     called, as usual. ``stop_requested`` is asked before each entry: once it
@@ -134,7 +122,7 @@ def compile_kernels(
     report says ``stopped``.
     """
     requested = stop_requested or (lambda: False)
-    entries = compile_order(laser_model_type)
+    entries = kernel_entries(laser_model_type)
     processes = processes or min(2, os.cpu_count() or 1)
     if numba.config.DISABLE_JIT or not entries:
         return CompileReport(False, 0, 0)

@@ -2,10 +2,9 @@
 
 Each laser model is run on the bundled study log (``maprecog.recognise`` with
 the default parameters, on one thread) in a fresh interpreter with an empty numba cache; the
-kernels compiled are listed in the order they were finished (a helper before
-the kernel calling it), the default model's first, each with the seconds its
-compile took there, its helpers' included: a cold start hands the longest out
-first. The recording run empties ``maprecog.precompile.SIGNATURES``, so it compiles
+kernels compiled are timed (a kernel's helpers included) and listed in the order
+a cold start compiles them: the first one compiled (the cache probe), then the
+longest first. The recording run empties ``maprecog.precompile.SIGNATURES``, so it compiles
 in the order it calls the kernels, whatever the table being rewritten says.
 ``tests/test_precompile.py`` checks that the file still matches what a run compiles.
 
@@ -37,6 +36,10 @@ def text(t):
         assert t.mutable, f'{t}: a read-only array has no signature text'
         dims = [":"] * (t.ndim - 1) + ["::1" if t.layout == "C" else ":"]
         return f"{t.dtype}[{', '.join(dims)}]"
+    if isinstance(t, types.UniTuple):
+        return f"UniTuple({text(t.dtype)}, {t.count})"
+    if isinstance(t, types.Tuple):
+        return "Tuple((" + "".join(text(item) + ", " for item in t.types) + "))"
     return str(t)
 
 compiled = []
@@ -87,8 +90,8 @@ def compiled_by(model: str) -> list[tuple[str, str, str, float]]:
 
 
 def has_text(signature: str) -> bool:
-    """Whether numba reads the signature back (a literal or tuple argument it does not:
-    such a helper compiles inside its caller)."""
+    """Whether numba reads the signature back (a literal argument it does not: such a
+    helper compiles inside its caller)."""
     try:
         sigutils.normalize_signature(signature)
     except Exception:
@@ -97,27 +100,30 @@ def has_text(signature: str) -> bool:
 
 
 def table_text(runs: dict[str, list[tuple[str, str, str, float]]]) -> str:
+    """The table in compile order: the first kernel a run compiles (the cache probe),
+    then the others by the seconds their compile took, longest first."""
     seconds: dict[tuple[str, str, str], float] = {}
     for entries in runs.values():
         for *entry, took in entries:
             if has_text(entry[2]):
                 seconds.setdefault(tuple(entry), took)
+    first, *rest = seconds
+    order = [first] + sorted(rest, key=lambda entry: -seconds[entry])
     lines = [
-        '"""Kernel signatures a run of each laser model compiles, in the order it needs them.',
+        '"""Kernel signatures a run of each laser model compiles, in the order a cold start',
+        "compiles them: the cache probe first, then the longest compiles first.",
         "",
-        "(laser models, module, kernel, signature, seconds its compile took when written).",
-        "",
-        "Written by scripts/kernel_signatures.py; read by maprecog.precompile.",
+        "(laser models, module, kernel, signature). Written by scripts/kernel_signatures.py;",
+        "read by maprecog.precompile.",
         '"""',
         "",
         "SIGNATURES = (",
     ]
     compiled = {model: {e[:3] for e in entries} for model, entries in runs.items()}
-    for entry, took in seconds.items():
+    for entry in order:
         models = ",".join(model for model, entries in compiled.items() if entry in entries)
         lines.append("    (")
         lines.extend(f'        "{field}",' for field in (models, *entry))
-        lines.append(f"        {took},")
         lines.append("    ),")
     lines.append(")")
     return "\n".join(lines) + "\n"

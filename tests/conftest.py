@@ -8,7 +8,9 @@ from pathlib import Path
 import pytest
 
 RADISH = Path(__file__).resolve().parents[1].parent / "shared" / "datasets" / "radish"
-RADISH_MISSING = "../shared/datasets/radish not found (third-party Radish data, see README)"
+RADISH_MISSING = (
+    "../shared/datasets/radish not found (third-party Radish data, see CONTRIBUTING.md)"
+)
 
 
 @pytest.fixture(scope="session")

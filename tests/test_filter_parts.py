@@ -21,6 +21,7 @@ from maprecog.evaluate import evaluate
 from maprecog.io.csvlog import read_csv_log, write_csv_log
 from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans
+from maprecog.recognise import recognise
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -183,3 +184,20 @@ def test_evaluate_keeps_a_logs_warnings_and_goes_on(tmp_path):
     doc = json.loads(out.stdout)
     assert list(doc["warnings"]) == [str(still)]
     assert f"Warning: {still}: the robot never moved" in out.stderr
+
+
+def test_recognising_from_python_starts_no_process_and_no_compile_helper(monkeypatch):
+    import multiprocessing.process
+    import subprocess
+
+    import maprecog.precompile
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the library started a process")
+
+    monkeypatch.setattr(multiprocessing.process.BaseProcess, "start", refuse)
+    monkeypatch.setattr(subprocess.Popen, "__init__", refuse)
+    monkeypatch.setattr(maprecog.precompile, "compile_kernels", refuse)
+    scans = list(open_scans(REPO / "scans" / "garage.csv"))[:20]
+    result = recognise(read_maps([REPO / "maps"]), scans, RunParams(threads=2))
+    assert result.updates > 1

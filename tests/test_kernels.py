@@ -234,30 +234,16 @@ def _kld_draw(px, py, pt, w, min_n, max_n, bin_squares, seed=1, random_prob=0.0,
     m = 1 << math.ceil(math.log2(max(max_n, 2)))
     bins_x, bins_y = bin_squares
     occupied = np.zeros((bins_x * bins_y * resample.YAW_BINS + 63) // 64, dtype=np.uint64)
+    keys = np.empty(1 << math.ceil(math.log2(2 * max_n + 1)), dtype=np.int64)
     count = resample.kld_resample(
-        px,
-        py,
-        pt,
-        np.cos(pt),
-        np.sin(pt),
+        (px, py, pt, np.cos(pt), np.sin(pt)),
         w,
         n,
-        *out,
-        np.empty(m, dtype=np.int64),
-        resample.bit_reversal_permutation(m),
-        np.empty(1 << math.ceil(math.log2(2 * max_n + 1)), dtype=np.int64),
-        occupied,
-        bins_x,
-        bins_y,
-        np.empty(max_n, dtype=np.int64),
-        min_n,
-        max_n,
-        pf_err,
-        2.326,
-        random_prob,
-        np.arange(4, dtype=np.int64),
-        2,
-        0.05,
+        tuple(out),
+        (np.empty(m, dtype=np.int64), resample.bit_reversal_permutation(m)),
+        (keys, occupied, bins_x, bins_y, np.empty(max_n, dtype=np.int64)),
+        (min_n, max_n, pf_err, 2.326),
+        (random_prob, np.arange(4, dtype=np.int64), 2, 0.05),
         _state(seed),
     )
     assert not occupied.any()
@@ -511,19 +497,17 @@ def test_cloud_stats_match_reference_and_pick_heaviest_cluster():
     table = 2048
     out = np.empty(14)
     clusters = stats.cloud_stats(
-        xy[:, 0].copy(),
-        xy[:, 1].copy(),
-        pt,
-        np.cos(pt),
-        np.sin(pt),
+        (xy[:, 0].copy(), xy[:, 1].copy(), pt, np.cos(pt), np.sin(pt)),
         w,
         400,
-        np.empty(table, np.int64),
-        np.empty(table, np.int64),
-        np.empty(400, np.int64),
-        np.empty(table, np.int64),
-        np.empty(table),
-        np.empty((table, 6)),
+        (
+            np.empty(table, np.int64),
+            np.empty(table, np.int64),
+            np.empty(400, np.int64),
+            np.empty(table, np.int64),
+            np.empty(table),
+            np.empty((table, 6)),
+        ),
         out,
     )
     assert clusters == 2
@@ -613,21 +597,14 @@ def test_sensor_models_give_finite_scores_anywhere(px, py, pt, ranges):
             py,
             pt,
             16,
-            0.0,
-            0.0,
-            0.0,
+            (0.0, 0.0, 0.0),
             np.cos(bearings),
             np.sin(bearings),
             obs,
             block,
             0.05,
             100.0,
-            0.95,
-            0.05,
-            0.05,
-            0.05,
-            0.2,
-            0.1,
+            (0.95, 0.05, 0.05, 0.05, 0.2, 0.1),
             product,
             out,
         )
@@ -665,8 +642,8 @@ def test_cached_beam_model_matches_marching_on_block_centres_and_whole_degrees(s
     args = (0.95, 0.05, 0.05, 0.05, 0.2, 0.1)
     want = np.empty(n)
     sensor.beam(
-        px, py, pt, n, 0.0, 0.0, 0.0, np.cos(bearings), np.sin(bearings), obs, block, res, 4.0,
-        *args, product, want,
+        px, py, pt, n, (0.0, 0.0, 0.0), np.cos(bearings), np.sin(bearings), obs, block, res, 4.0,
+        args, product, want,
     )  # fmt: skip
     table = np.zeros((25 * 20, 360), dtype=np.uint16)  # one row per 2x2 block of cells
     angles = np.deg2rad(np.arange(360.0))
@@ -674,8 +651,8 @@ def test_cached_beam_model_matches_marching_on_block_centres_and_whole_degrees(s
     for _ in range(2):  # the first call casts the rays, the second reads them back
         got = np.empty(n)
         sensor.beam_cached(
-            px, py, pt, n, 0.0, 0.0, 0.0, bearings, obs, block, table, 2, 16.0,
-            np.cos(angles), np.sin(angles), res, 4.0, *args, product, got,
+            px, py, pt, n, (0.0, 0.0, 0.0), bearings, obs, block,
+            (table, 2, 16.0, np.cos(angles), np.sin(angles)), res, 4.0, args, product, got,
         )  # fmt: skip
         calls.append(got)
     np.testing.assert_array_equal(calls[0], calls[1])
@@ -707,9 +684,9 @@ def test_cached_beam_model_takes_the_offset_along_the_ray_off_the_block_range():
     got = np.empty(n)
     for j in range(n):
         sensor.beam_cached(
-            px[j : j + 1], py[j : j + 1], pt[j : j + 1], 1, 0.0, 0.0, 0.0, bearings,
-            obs[j : j + 1], block, table, 4, 16.0, np.cos(angles), np.sin(angles), res,
-            4.0, 0.95, 0.05, 0.05, 0.05, 0.2, 0.1, True, got[j : j + 1],
+            px[j : j + 1], py[j : j + 1], pt[j : j + 1], 1, (0.0, 0.0, 0.0), bearings,
+            obs[j : j + 1], block, (table, 4, 16.0, np.cos(angles), np.sin(angles)), res,
+            4.0, (0.95, 0.05, 0.05, 0.05, 0.2, 0.1), True, got[j : j + 1],
         )  # fmt: skip
     peak = math.log(0.95 + 0.05 / 4.0)
     # Marching stops within half a cell past the wall's edge (z down to -0.025 m).
@@ -769,7 +746,8 @@ def test_evidence_draws_follow_the_proposal_and_gather_each_drawn_pose_once(stee
     proposal = np.empty(n)
     state = _state(3)
     shift, index, distinct = evidence.evidence_draws(
-        w, loglik, log_g.copy(), n, 0.1, steered, proposal, k, state, px, py, pt, ex, ey, et, slot
+        w, loglik, log_g.copy(), n, 0.1, steered, proposal, k, state, (px, py, pt),
+        (ex, ey, et, slot),
     )
     want_proposal, want_shift = w, 0.0
     if steered:
@@ -807,9 +785,8 @@ def test_cloud_summary_is_the_statistics_and_the_not_free_count():
         )
 
     out, want = np.empty(14), np.empty(14)
-    not_free = stats.cloud_summary(
-        px, py, pt, np.cos(pt), np.sin(pt), w, n, *scratch(), out, free, 20.0
-    )
-    stats.cloud_stats(px, py, pt, np.cos(pt), np.sin(pt), w, n, *scratch(), want)
+    cloud = (px, py, pt, np.cos(pt), np.sin(pt))
+    not_free = stats.cloud_summary(cloud, w, n, scratch(), out, free, 20.0)
+    stats.cloud_stats(cloud, w, n, scratch(), want)
     assert not_free == field.count_not_free(px, py, n, free, 20.0) > 0
     assert out.tolist() == want.tolist()

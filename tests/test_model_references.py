@@ -79,8 +79,8 @@ def test_beam_model_weights_are_nav2s_mixture_by_hand(product):
     obs = np.array([0.20, 0.10, RANGE_MAX])  # short of the wall, past it, no return
     out = np.empty(2)
     sensor.beam(
-        px, py, pt, 2, 0.1, 0.0, 0.0, np.cos(bearings), np.sin(bearings), obs, block, RES,
-        RANGE_MAX, *BEAM_PARAMS, product, out,
+        px, py, pt, 2, (0.1, 0.0, 0.0), np.cos(bearings), np.sin(bearings), obs, block, RES,
+        RANGE_MAX, BEAM_PARAMS, product, out,
     )  # fmt: skip
     rand = Z_RAND / RANGE_MAX
     pz_a = [
@@ -120,8 +120,8 @@ def test_cached_beam_model_reads_its_table_and_takes_the_offset_along_the_ray(pr
     obs = np.array([0.20, 0.10, 0.60, RANGE_MAX])
     out = np.empty(1)
     sensor.beam_cached(
-        np.array([0.275]), np.array([0.15]), np.array([0.0]), 1, 0.0, 0.0, 0.0, bearings, obs,
-        block, table, 1, scale, bin_cos, bin_sin, RES, RANGE_MAX, *BEAM_PARAMS, product, out,
+        np.array([0.275]), np.array([0.15]), np.array([0.0]), 1, (0.0, 0.0, 0.0), bearings, obs,
+        block, (table, 1, scale, bin_cos, bin_sin), RES, RANGE_MAX, BEAM_PARAMS, product, out,
     )  # fmt: skip
     assert table.tolist() == before.tolist()
     rand = Z_RAND / RANGE_MAX
@@ -160,8 +160,8 @@ def test_beam_model_weight_lies_between_its_floors_and_one_per_beam(seed, ranges
     ):
         out = np.empty(n)
         sensor.beam(
-            px, py, pt, n, 0.0, 0.0, 0.0, np.cos(bearings), np.sin(bearings), obs, block, RES,
-            RANGE_MAX, *BEAM_PARAMS, product, out,
+            px, py, pt, n, (0.0, 0.0, 0.0), np.cos(bearings), np.sin(bearings), obs, block, RES,
+            RANGE_MAX, BEAM_PARAMS, product, out,
         )  # fmt: skip
         assert np.all(out >= low - 1e-12) and np.all(out <= high + 1e-12)
 
@@ -215,8 +215,8 @@ def _skip_case(error_threshold: float, do_beamskip: bool = True) -> np.ndarray:
     bx, by = np.array([2.0, 1.0, -1.0, 2.0]), np.array([2.0, 1.0, 0.0, 0.0])
     out, pc, ps = np.empty(3), np.empty(3), np.empty(3)
     sensor.likelihood_field_prob(
-        px, py, pt, 3, bx, by, log_score, dist, 1.0 / FIELD_RES,
-        math.log(_field_pz(MAX_OCC_DIST)), do_beamskip, 0.6, 0.3, error_threshold,
+        px, py, pt, 3, bx, by, (log_score, dist, math.log(_field_pz(MAX_OCC_DIST))),
+        1.0 / FIELD_RES, (do_beamskip, 0.6, 0.3, error_threshold),
         np.empty((3, 4), dtype=np.float32), np.empty(4, dtype=np.int64), out, pc, ps,
     )  # fmt: skip
     return out

@@ -41,9 +41,8 @@ def _python(code: str, *args: str, cache_dir: str | None = None) -> str:
 
 
 def test_every_listed_signature_names_a_kernel_and_parses():
-    for models, module, function, signature, seconds in SIGNATURES:
+    for models, module, function, signature in SIGNATURES:
         assert set(models.split(",")) <= set(LASER_MODELS)
-        assert seconds >= 0.0
         dispatcher = getattr(importlib.import_module(module), function)
         args, _ = sigutils.normalize_signature(signature)
         assert len(args) == dispatcher.py_func.__code__.co_argcount, (function, signature)
@@ -65,15 +64,22 @@ from numba.core import sigutils
 params = RunParams(amcl=AmclParams(laser_model_type=sys.argv[1]))
 recognise(read_maps(["maps/"]), islice(open_scans("scans/study.csv"), 40), params)
 listed = {(m, f, sigutils.normalize_signature(s)[0]) for m, f, s in kernel_entries(sys.argv[1])}
+
+def listable(t):
+    if isinstance(t, types.Literal):
+        return False
+    return not isinstance(t, types.BaseTuple) or all(listable(item) for item in t.types)
+
+
 missing = []
 for info in pkgutil.iter_modules(maprecog.kernels.__path__):
     module = importlib.import_module("maprecog.kernels." + info.name)
     for name, obj in vars(module).items():
         if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == module.__name__:
             for sig in obj.signatures:
-                # A literal or tuple argument has no signature text: such a
-                # helper compiles inside its caller (on a cold cache, here too).
-                if any(isinstance(t, (types.Literal, types.BaseTuple)) for t in sig):
+                # A literal argument has no signature text: such a helper
+                # compiles inside its caller (on a cold cache, here too).
+                if not all(listable(t) for t in sig):
                     continue
                 if (module.__name__, name, tuple(sig)) not in listed:
                     missing.append(f"{module.__name__}.{name}{sig}")
@@ -110,7 +116,7 @@ import json, sys
 import maprecog.precompile as precompile
 from maprecog.kernels import motion, resample, rng
 precompile.SIGNATURES = tuple(
-    ("likelihood_field", m, f, s, 0.1)
+    ("likelihood_field", m, f, s)
     for m, f, s in [
         ("maprecog.kernels.motion", "wrap_angle", "(float64,)"),
         ("maprecog.kernels.rng", "_mixed", "(uint64,)"),
@@ -151,7 +157,7 @@ def test_an_entry_older_than_its_kernel_is_skipped():
 
 def test_kernel_entries_keep_the_table_order_for_one_model():
     beam = kernel_entries("beam")
-    everything = [(m, f, s) for _, m, f, s, _ in SIGNATURES]
+    everything = [(m, f, s) for _, m, f, s in SIGNATURES]
     assert beam == [e for e in everything if e in beam]
     assert ("maprecog.kernels.sensor", "likelihood_field_steered") not in {e[:2] for e in beam}
 

@@ -46,6 +46,7 @@ class MapEvidenceEstimator:
         self.samples = samples
         self._x, self._y, self._t, self._loglik = (np.empty(samples) for _ in range(4))
         self._slot = np.empty(samples, dtype=np.int64)  # draw -> its distinct pose
+        self._draws = (self._x, self._y, self._t, self._slot)
 
     def estimate(
         self,
@@ -70,7 +71,7 @@ class MapEvidenceEstimator:
             log_g = cloud.loglik
         shift, index, distinct = evidence.evidence_draws(
             cloud.w, cloud.loglik, log_g, n, temp, steered, cloud.proposal, k, state,
-            cloud.x, cloud.y, cloud.t, self._x, self._y, self._t, self._slot,
+            (cloud.x, cloud.y, cloud.t), self._draws,
         )  # fmt: skip
 
         def cast(a: int, b: int) -> None:

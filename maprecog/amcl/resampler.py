@@ -65,13 +65,17 @@ class KLDResampler:
     def resample(self, cloud: ParticleSet, random_prob: float, state: np.ndarray) -> int:
         """Replace ``cloud`` by its resampled set (equal weights); return its size."""
         p = self.params
-        ox, oy, ot, oc, os_ = self._out
         count = resample.kld_resample(
-            cloud.x, cloud.y, cloud.t, cloud.c, cloud.s, cloud.w, cloud.n, ox, oy, ot, oc, os_,
-            self.sources, self.bit_reversal, self.keys, self.occupied_bins, self.bins_x,
-            self.bins_y, self.touched_bins, p.min_particles, self.capacity, p.pf_err, p.kld_z,
-            random_prob, self.free_cells, self.width, self.resolution, state,
-        )  # fmt: skip
+            (cloud.x, cloud.y, cloud.t, cloud.c, cloud.s),
+            cloud.w,
+            cloud.n,
+            self._out,
+            (self.sources, self.bit_reversal),
+            (self.keys, self.occupied_bins, self.bins_x, self.bins_y, self.touched_bins),
+            (p.min_particles, self.capacity, p.pf_err, p.kld_z),
+            (random_prob, self.free_cells, self.width, self.resolution),
+            state,
+        )
         old = cloud.take(self._out, count)
         if old[0].size > self.capacity:  # the dense first cloud's buffers are given back
             old = tuple(np.empty(self.capacity) for _ in range(5))

@@ -58,7 +58,9 @@ class RayCaster:
     def __init__(
         self, grid: OccupancyGrid, params: AmclParams, range_max: float, cached: bool
     ) -> None:
-        self.params = params
+        p = params
+        self.laser_pose = tuple(float(v) for v in p.laser_pose)
+        self.mixture = (p.z_hit, p.z_short, p.z_max, p.z_rand, p.sigma_hit, p.lambda_short)
         self.range_max = range_max
         self.resolution = grid.resolution
         self.block = field.cell_distances((grid.cells != 0).astype(np.uint8))
@@ -73,22 +75,21 @@ class RayCaster:
             self.bin_cos, self.bin_sin = np.cos(angles), np.sin(angles)
             max_cells = range_max / self.resolution
             self.range_scale = min(16.0, 65_000.0 / (max_cells + 1.0))
+            self.range_tables = (
+                self.range_table, RANGE_TABLE_BLOCK, self.range_scale, self.bin_cos, self.bin_sin
+            )
 
     def score(self, laser: LaserFrame, x, y, t, n: int, out, product: bool = False) -> None:
         """``out[j]``: log of nav2's 1 + sum pz^3 at pose j, or with ``product`` sum log pz."""
-        p = self.params
-        lx, ly, lyaw = p.laser_pose
-        model = (p.z_hit, p.z_short, p.z_max, p.z_rand, p.sigma_hit, p.lambda_short, product, out)
         if self.range_table is not None:
             sensor.beam_cached(
-                x, y, t, n, lx, ly, lyaw, laser.bearings, laser.ranges, self.block,
-                self.range_table, RANGE_TABLE_BLOCK, self.range_scale, self.bin_cos, self.bin_sin,
-                self.resolution, self.range_max, *model,
+                x, y, t, n, self.laser_pose, laser.bearings, laser.ranges, self.block,
+                self.range_tables, self.resolution, self.range_max, self.mixture, product, out,
             )  # fmt: skip
         else:
             sensor.beam(
-                x, y, t, n, lx, ly, lyaw, laser.cos_b, laser.sin_b, laser.ranges, self.block,
-                self.resolution, self.range_max, *model,
+                x, y, t, n, self.laser_pose, laser.cos_b, laser.sin_b, laser.ranges, self.block,
+                self.resolution, self.range_max, self.mixture, product, out,
             )  # fmt: skip
 
 
@@ -216,6 +217,13 @@ class LikelihoodFieldProbModel(_FieldEndpoints):
         mixture = (params.z_hit, params.z_rand, params.sigma_hit, range_max)
         self.off_map_score = float(sensor.score_table(_far_distance(params), *mixture, 1)[0, 0])
         self.log_score = sensor.score_table(self.dist, *mixture, 1)
+        self.log_field = (self.log_score, self.dist, self.off_map_score)
+        self.beam_skip = (
+            params.do_beamskip,
+            params.beam_skip_distance,
+            params.beam_skip_threshold,
+            params.beam_skip_error_threshold,
+        )
         self.counts = np.empty(params.max_beams + 1, dtype=np.int64)
         self.scratch = np.empty((0, params.max_beams + 1), dtype=np.float32)
 
@@ -225,10 +233,9 @@ class LikelihoodFieldProbModel(_FieldEndpoints):
         if p.do_beamskip and self.scratch.shape[0] < n:
             self.scratch = np.empty((n, p.max_beams + 1), dtype=np.float32)
         sensor.likelihood_field_prob(
-            cloud.x[a:b], cloud.y[a:b], cloud.t[a:b], n, self.bx, self.by, self.log_score,
-            self.dist, self.inv_resolution, self.off_map_score, p.do_beamskip,
-            p.beam_skip_distance, p.beam_skip_threshold, p.beam_skip_error_threshold,
-            self.scratch, self.counts, cloud.loglik[a:b], cloud.c[a:b], cloud.s[a:b],
+            cloud.x[a:b], cloud.y[a:b], cloud.t[a:b], n, self.bx, self.by, self.log_field,
+            self.inv_resolution, self.beam_skip, self.scratch, self.counts, cloud.loglik[a:b],
+            cloud.c[a:b], cloud.s[a:b],
         )  # fmt: skip
 
     def steering(self, cloud: ParticleSet) -> np.ndarray:

@@ -35,15 +35,23 @@ class CloudStatistics:
         self.slot_of = np.empty(capacity, dtype=np.int64)
         self.cluster_w = np.empty(table)
         self.cluster_sums = np.empty((table, 6))
+        self.scratch = (
+            self.keys, self.parent, self.slot_of, self.used_slots, self.cluster_w,
+            self.cluster_sums,
+        )  # fmt: skip
         self.out = np.empty(stats.SUMMARY_SIZE)
 
     def summarise(self, cloud: ParticleSet) -> CloudSummary:
         """The summary of ``cloud`` (at most ``capacity`` particles)."""
         not_free = stats.cloud_summary(
-            cloud.x, cloud.y, cloud.t, cloud.c, cloud.s, cloud.w, cloud.n, self.keys,
-            self.parent, self.slot_of, self.used_slots, self.cluster_w, self.cluster_sums,
-            self.out, self.free, self.inv_resolution,
-        )  # fmt: skip
+            (cloud.x, cloud.y, cloud.t, cloud.c, cloud.s),
+            cloud.w,
+            cloud.n,
+            self.scratch,
+            self.out,
+            self.free,
+            self.inv_resolution,
+        )
         s = self.out
         cov = np.zeros((3, 3))
         cov[0, 0], cov[1, 1], cov[2, 2] = s[stats.VAR_X], s[stats.VAR_Y], s[stats.VAR_YAW]

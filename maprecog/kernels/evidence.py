@@ -1,10 +1,11 @@
 """The map evidence's importance sampling: the steered proposal and the reweighted mean.
 
-``MapFilter._beam_evidence`` draws a few particles from the prior weight times g
-(a tempered stand-in for the beam model's likelihood), scores them with the beam
-model and averages b / g. These kernels hold the arithmetic over the whole cloud,
-so the driver makes two calls around the beam model instead of a dozen array
-operations per update; only distinct drawn particles are scored.
+The map evidence (:mod:`maprecog.amcl.map_evidence`) draws a few particles from
+the prior weight times g (a tempered stand-in for the beam model's likelihood),
+scores them with the beam model and averages b / g. These kernels hold the
+arithmetic over the whole cloud, so the driver makes two calls around the beam
+model instead of a dozen array operations per update; only distinct drawn
+particles are scored.
 """
 
 from __future__ import annotations
@@ -60,19 +61,18 @@ def gather_distinct_poses(index, px, py, pt, out_x, out_y, out_t, slot):
 
 
 @kernel(nogil=True)
-def evidence_draws(
-    w, loglik, log_g, n, temperature, steered, proposal, k, state, px, py, pt, out_x, out_y,
-    out_t, slot,
-):  # fmt: skip
+def evidence_draws(w, loglik, log_g, n, temperature, steered, proposal, k, state, poses, draws):
     """Draw ``k`` particles systematically for the map evidence.
 
     Returns (log shift, the drawn indices, the number of distinct ones).
     ``steered``: draw from w * g / l (:func:`steered_proposal`, which tempers
     ``log_g`` in place; the shift is its normaliser), else from ``w`` (shift 0).
-    The distinct drawn poses go to ``out_*``, ``slot`` as in
-    :func:`gather_distinct_poses`. One call, so the thread takes the
-    interpreter lock once for all three steps.
+    ``poses`` is the cloud's (x, y, yaw); the distinct drawn poses go to
+    ``draws`` (x, y, yaw, slot), ``slot`` as in :func:`gather_distinct_poses`.
+    One call, so the thread takes the interpreter lock once for all three steps.
     """
+    px, py, pt = poses
+    out_x, out_y, out_t, slot = draws
     shift = 0.0
     if steered:
         shift = steered_proposal(w, loglik, log_g, n, temperature, proposal)

@@ -118,43 +118,17 @@ def bit_reversal_permutation(m):
 
 
 @kernel(nogil=True, error_model="numpy")
-def kld_resample(
-    px,
-    py,
-    pt,
-    pc,
-    ps,
-    w,
-    n,
-    out_x,
-    out_y,
-    out_t,
-    out_c,
-    out_s,
-    sources,
-    bit_reversal,
-    keys,
-    occupied,
-    bins_x,
-    bins_y,
-    touched,
-    min_n,
-    max_n,
-    pf_err,
-    z,
-    random_prob,
-    free_cells,
-    width,
-    resolution,
-    state,
-):
-    """Draw the next particle set into out_*; return its size.
+def kld_resample(cloud, w, n, out, draw_order, bin_tables, bounds, recovery, state):
+    """Draw the next particle set from ``cloud`` into ``out``; return its size.
 
-    ``pc``, ``ps`` (and ``out_c``, ``out_s``) are the cos and sin of each yaw,
-    carried along so the pose statistics need not compute them again.
-    Scratch: ``sources`` int64 and ``bit_reversal`` (bit_reversal_permutation)
-    of a power-of-two size m >= max_n; ``keys`` int64 (power of two, > 2 max_n);
-    ``touched`` int64 of max_n. Bins inside the map's bins_x by bins_y squares
+    ``cloud`` and ``out`` are (x, y, yaw, cos yaw, sin yaw): the cos and sin are
+    carried along so the pose statistics need not compute them again; ``w`` the
+    weights of the cloud's first ``n`` particles. ``draw_order``: (sources,
+    bit_reversal), int64 of a power-of-two size m >= max_n (bit_reversal from
+    bit_reversal_permutation). ``bin_tables``: (keys, occupied, bins_x, bins_y,
+    touched), keys int64 (power of two, > 2 max_n), touched int64 of max_n.
+    ``bounds``: (min_n, max_n, pf_err, z) of the KLD bound. ``recovery``:
+    (random_prob, free_cells, width, resolution). Bins inside the map's bins_x by bins_y squares
     are counted in the bit set ``occupied`` (uint64 words, one bit per bin in
     the order (x, y, yaw), all zero, and left zero): for a building a few
     kilobytes that stay in cache, where a hash table sized for max_n bins
@@ -163,6 +137,12 @@ def kld_resample(
     pose on a free cell, else the particle at the next systematic position.
     Drawing stops once the count exceeds the KLD bound.
     """
+    px, py, pt, pc, ps = cloud
+    out_x, out_y, out_t, out_c, out_s = out
+    sources, bit_reversal = draw_order
+    keys, occupied, bins_x, bins_y, touched = bin_tables
+    min_n, max_n, pf_err, z = bounds
+    random_prob, free_cells, width, resolution = recovery
     m = sources.shape[0]
     inv_m = 1.0 / m  # exact: m is a power of two
     offset = uniform(state)

@@ -148,7 +148,7 @@ def likelihood_field_steered(
     ``pc``, ``ps`` each particle's cos and sin of yaw (the pose statistics reuse them).
 
     The sum is a cheap stand-in for the beam model's log-likelihood that steers
-    the map-evidence draws (``MapFilter._beam_evidence``). A beam's cell gives
+    the map-evidence draws (:mod:`maprecog.amcl.map_evidence`). A beam's cell gives
     a key (``cell_keys``, :func:`padded_cells` of a per-cell key, any unsigned
     integer type) into ``terms``, whose row holds (pz^3, log pz): one small read
     per beam from a table that stays in cache, and a second from a few
@@ -190,26 +190,8 @@ def likelihood_field_steered(
 
 @kernel(nogil=True)
 def likelihood_field_prob(
-    px,
-    py,
-    pt,
-    n,
-    bx,
-    by,
-    log_score,
-    dist,
-    inv_resolution,
-    off_map_log_score,
-    do_beamskip,
-    skip_distance,
-    skip_threshold,
-    skip_error_threshold,
-    scratch,
-    counts,
-    out,
-    pc,
-    ps,
-):
+    px, py, pt, n, bx, by, log_field, inv_resolution, beam_skip, scratch, counts, out, pc, ps
+):  # fmt: skip
     """nav2 likelihood_field_prob: log p = sum of log pz, with optional beam skipping.
 
     Also writes each particle's cos and sin of yaw into ``pc``, ``ps``.
@@ -217,8 +199,13 @@ def likelihood_field_prob(
     With beam skipping, a beam counts only if more than ``skip_threshold`` of the
     particles put its endpoint within ``skip_distance`` (m) of an obstacle; if
     at least ``skip_error_threshold`` of the beams would be skipped, all count.
-    ``scratch`` is a (>= n, >= beams) float32 buffer, ``counts`` int64 (>= beams).
+    ``log_field`` is (log pz per cell, distance per cell (m), log pz off the map);
+    ``beam_skip`` (do_beamskip, skip_distance, skip_threshold,
+    skip_error_threshold). ``scratch`` is a (>= n, >= beams) float32 buffer
+    (used only with beam skipping), ``counts`` int64 (>= beams).
     """
+    log_score, dist, off_map_log_score = log_field
+    do_beamskip, skip_distance, skip_threshold, skip_error_threshold = beam_skip
     h, w = log_score.shape
     m = bx.shape[0]
     for i in range(m):
@@ -353,36 +340,21 @@ def _measured_terms(obs, range_max, z_short, z_max, z_rand, lambda_short):
 
 @kernel(nogil=True, fastmath=True)
 def beam(
-    px,
-    py,
-    pt,
-    n,
-    laser_x,
-    laser_y,
-    laser_yaw,
-    cos_b,
-    sin_b,
-    obs,
-    block,
-    resolution,
-    range_max,
-    z_hit,
-    z_short,
-    z_max,
-    z_rand,
-    sigma_hit,
-    lambda_short,
-    product,
+    px, py, pt, n, laser_pose, cos_b, sin_b, obs, block, resolution, range_max, mixture, product,
     out,
-):
-    """nav2 beam model: p = 1 + sum of pz^3 with pz from the ray-cast expected range.
+):  # fmt: skip
+    """nav2 beam model: ``out[j]`` = log(1 + sum of pz^3), pz from the ray-cast expected range.
 
-    With ``product`` true, log p = sum of log pz instead (independent beams, a
-    proper likelihood). ``obs`` (m) holds ``range_max`` for no-return beams;
-    bearings are cos/sin in the laser frame; expected ranges are ray-marched
-    (:func:`march_rays`). The parts of pz that depend only on the measured range
-    (the short-reading and max/random terms) are computed once per scan.
+    With ``product`` true, sum of log pz instead (independent beams, a proper
+    likelihood). ``laser_pose``: (x, y, yaw) of the laser on the base;
+    ``mixture``: (z_hit, z_short, z_max, z_rand, sigma_hit, lambda_short).
+    ``obs`` (m) holds ``range_max`` for no-return beams; bearings are cos/sin in
+    the laser frame; expected ranges are ray-marched (:func:`march_rays`). The
+    parts of pz that depend only on the measured range (the short-reading and
+    max/random terms) are computed once per scan.
     """
+    laser_x, laser_y, laser_yaw = laser_pose
+    z_hit, z_short, z_max, z_rand, sigma_hit, lambda_short = mixture
     m = obs.shape[0]
     inv_res = 1.0 / resolution
     max_cells = range_max * inv_res
@@ -459,32 +431,9 @@ def _cached_pz(measured, expected_cells, resolution, hit, short, floor):
 
 @kernel(nogil=True, fastmath=True)
 def beam_cached(
-    px,
-    py,
-    pt,
-    n,
-    laser_x,
-    laser_y,
-    laser_yaw,
-    bearings,
-    obs,
-    block,
-    table,
-    block_cells,
-    scale,
-    bin_cos,
-    bin_sin,
-    resolution,
-    range_max,
-    z_hit,
-    z_short,
-    z_max,
-    z_rand,
-    sigma_hit,
-    lambda_short,
-    product,
-    out,
-):
+    px, py, pt, n, laser_pose, bearings, obs, block, range_table, resolution, range_max, mixture,
+    product, out,
+):  # fmt: skip
     """:func:`beam` with expected ranges from a lazily filled range table.
 
     ``table`` (one row per square block of ``block_cells`` x ``block_cells``
@@ -498,8 +447,13 @@ def beam_cached(
     half a bin of direction. A particle's missing entries are marched together,
     four in lockstep (:func:`march_rays`); two threads that fill the same entry
     write the same value. The hit term is read from a table of the Gaussian
-    over |z| in millimetres, so no beam calls exp.
+    over |z| in millimetres, so no beam calls exp. ``range_table`` is (table,
+    block_cells, scale, bin_cos, bin_sin); ``laser_pose`` and ``mixture`` as in
+    :func:`beam`.
     """
+    laser_x, laser_y, laser_yaw = laser_pose
+    z_hit, z_short, z_max, z_rand, sigma_hit, lambda_short = mixture
+    table, block_cells, scale, bin_cos, bin_sin = range_table
     m = obs.shape[0]
     h, w = block.shape
     blocks_x = (w + block_cells - 1) // block_cells

@@ -43,17 +43,18 @@ def _find(parent, a):
 
 
 @kernel(nogil=True)
-def cloud_stats(
-    px, py, pt, pc, ps, w, n, keys, parent, slot_of, used, cluster_w, cluster_sums, out
-):
+def cloud_stats(cloud, w, n, scratch, out):
     """Fill ``out`` (SUMMARY_SIZE floats, slots named above) and return the number of clusters.
 
-    ``pc``, ``ps``: cos and sin of each yaw ``pt``, as the sensor models wrote them.
-
-    Scratch: ``keys`` as in kld_resample, ``parent``/``used``/``cluster_w``
-    buffers of the table's size, ``slot_of`` (>= n), ``cluster_sums`` (table size, 6). After
-    the hashing pass only the occupied slots (listed in ``used``) are visited.
+    ``cloud``: (x, y, yaw, cos yaw, sin yaw), the cos and sin as the sensor
+    models wrote them; ``w`` the weights of its first ``n`` particles.
+    ``scratch``: (keys, parent, slot_of, used, cluster_w, cluster_sums): ``keys``
+    int64 of a power-of-two size > 2 n, ``parent``/``used``/``cluster_w`` of the
+    same size, ``slot_of`` (>= n), ``cluster_sums`` (table size, 6). After the
+    hashing pass only the occupied slots (listed in ``used``) are visited.
     """
+    px, py, pt, pc, ps = cloud
+    keys, parent, slot_of, used, cluster_w, cluster_sums = scratch
     keys[:] = _EMPTY
     shift = table_shift(keys.shape[0])
     bins = 0
@@ -143,13 +144,10 @@ def headings(pt, n, pc, ps):
 
 
 @kernel(nogil=True)
-def cloud_summary(
-    px, py, pt, pc, ps, w, n, keys, parent, slot_of, used, cluster_w, cluster_sums, out, free,
-    inv_resolution,
-):  # fmt: skip
+def cloud_summary(cloud, w, n, scratch, out, free, inv_resolution):
     """:func:`cloud_stats` into ``out``, and the number of particles on cells that are not free.
 
     The filter's last step, in one call: see ``field.count_not_free`` for ``free``.
     """
-    cloud_stats(px, py, pt, pc, ps, w, n, keys, parent, slot_of, used, cluster_w, cluster_sums, out)
-    return count_not_free(px, py, n, free, inv_resolution)
+    cloud_stats(cloud, w, n, scratch, out)
+    return count_not_free(cloud[0], cloud[1], n, free, inv_resolution)

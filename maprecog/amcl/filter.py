@@ -58,8 +58,7 @@ class MapFilter:
         chunks: ChunkPool | None = None,
     ) -> None:
         """``chunks``: a thread pool to split the big loops over (None: this thread only)."""
-        free_cells = np.flatnonzero(grid.free_mask.ravel())
-        if free_cells.size == 0:
+        if not grid.free_mask.any():
             raise MapError("the map has no free cell to place particles on", path=grid.source)
         self.grid = grid
         self.params = params
@@ -67,6 +66,7 @@ class MapFilter:
         self.capacity = params.particle_budget(grid.free_area)
         self.sensor = make_sensor_model(grid, params, range_max)
         self.motion = make_motion_model(params)
+        # The beam model's own ray caster (and its range table) serves the evidence too.
         caster = (
             self.sensor.caster
             if isinstance(self.sensor, BeamModel)

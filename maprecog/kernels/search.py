@@ -1,0 +1,200 @@
+"""Global pose search: branch and bound over max-pooled score grids (exact).
+
+A pose is a cell of the search grid and one of ``n_rot`` headings; its score is
+the sum over the scan's beams of the grid value at the beam's endpoint cell
+(0 off the map). For a node covering the 2^l x 2^l poses of a square at one
+heading, the sum over beams of the largest value each beam can reach from the
+square is an upper bound of every pose's score in it; that maximum is one read
+of the level-l pooled grid (the maximum over the 2^l x 2^l window starting at
+the cell). A node whose bound is not above the best score found so far cannot
+hold a better pose, so pruning it never loses the best pose: the search returns
+the exact maximum of the score over all free cells and headings.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from maprecog.kernels.jit import kernel
+
+
+@kernel(nogil=True)
+def pooled_levels(values, levels):
+    """(levels + 1, H + P, W + P) uint8, P = 2^levels - 1: entry [l, Y, X] is the maximum
+    of ``values`` (uint8, (H, W)) over the 2^l x 2^l window whose first cell is
+    (Y - P, X - P); cells off the map count as 0.
+    """
+    h, w = values.shape
+    pad = (1 << levels) - 1
+    out = np.zeros((levels + 1, h + pad, w + pad), dtype=np.uint8)
+    for r in range(h):
+        for c in range(w):
+            out[0, r + pad, c + pad] = values[r, c]
+    rows, cols = h + pad, w + pad
+    for level in range(1, levels + 1):
+        half = 1 << (level - 1)
+        for r in range(rows):
+            for c in range(cols):
+                m = out[level - 1, r, c]
+                if c + half < cols:
+                    m = max(m, out[level - 1, r, c + half])
+                if r + half < rows:
+                    m = max(m, out[level - 1, r + half, c])
+                    if c + half < cols:
+                        m = max(m, out[level - 1, r + half, c + half])
+                out[level, r, c] = m
+    return out
+
+
+@kernel(nogil=True)
+def _bound(pooled, level, pad, x0, y0, offsets_x, offsets_y, rot):
+    """Sum over beams of pooled[level] at the beams' endpoint windows from (x0, y0)."""
+    rows = pooled.shape[1]
+    cols = pooled.shape[2]
+    total = 0
+    for b in range(offsets_x.shape[1]):
+        cx = x0 + offsets_x[rot, b] + pad
+        cy = y0 + offsets_y[rot, b] + pad
+        if 0 <= cx < cols and 0 <= cy < rows:
+            total += pooled[level, cy, cx]
+    return total
+
+
+@kernel(nogil=True)
+def _excluded(x, y, rot, n_rot, taken, count, sep_cells, sep_rot):
+    """True if (x, y, rot) is within ``sep_cells`` and ``sep_rot`` headings of a taken pose."""
+    for k in range(count):
+        dx = x - taken[k, 0]
+        dy = y - taken[k, 1]
+        dr = abs(rot - taken[k, 2]) % n_rot
+        dr = min(dr, n_rot - dr)
+        if dx * dx + dy * dy <= sep_cells * sep_cells and dr <= sep_rot:
+            return True
+    return False
+
+
+@kernel(nogil=True)
+def best_pose(pooled, free_pooled, offsets_x, offsets_y, taken, count, sep_cells, sep_rot):
+    """The highest-scoring free pose not within the separation of the first ``count``
+    rows of ``taken`` (x, y, heading index): (score, x, y, heading, nodes scored).
+
+    ``pooled``, ``free_pooled``: :func:`pooled_levels` of the values and of the
+    free mask (1 on a free cell) of the search grid; ``offsets_x``/``offsets_y``
+    (n_rot, beams) int32: each beam's endpoint cell relative to the pose's cell at
+    each heading. Score -1 when no pose is left.
+    """
+    levels = pooled.shape[0] - 1
+    pad = (1 << levels) - 1
+    h = pooled.shape[1] - pad
+    w = pooled.shape[2] - pad
+    n_rot = offsets_x.shape[0]
+    step = 1 << levels
+    tops_x = (w + step - 1) // step
+    tops_y = (h + step - 1) // step
+    n_top = tops_x * tops_y * n_rot
+    top_bound = np.empty(n_top, dtype=np.int64)
+    top_key = np.empty((n_top, 3), dtype=np.int64)
+    k = 0
+    for rot in range(n_rot):
+        for ty in range(tops_y):
+            for tx in range(tops_x):
+                x0 = tx * step
+                y0 = ty * step
+                top_key[k, 0] = x0
+                top_key[k, 1] = y0
+                top_key[k, 2] = rot
+                if free_pooled[levels, y0 + pad, x0 + pad] == 0:
+                    top_bound[k] = -1
+                else:
+                    top_bound[k] = _bound(pooled, levels, pad, x0, y0, offsets_x, offsets_y, rot)
+                k += 1
+    order = np.argsort(top_bound, kind="mergesort")  # ascending: the best is pushed last
+    depth = n_top + 4 * (levels + 1)
+    stack_x = np.empty(depth, dtype=np.int64)
+    stack_y = np.empty(depth, dtype=np.int64)
+    stack_r = np.empty(depth, dtype=np.int64)
+    stack_l = np.empty(depth, dtype=np.int64)
+    stack_b = np.empty(depth, dtype=np.int64)
+    size = 0
+    for i in range(n_top):
+        j = order[i]
+        if top_bound[j] < 0:
+            continue
+        stack_x[size] = top_key[j, 0]
+        stack_y[size] = top_key[j, 1]
+        stack_r[size] = top_key[j, 2]
+        stack_l[size] = levels
+        stack_b[size] = top_bound[j]
+        size += 1
+    best = -1
+    best_x = best_y = best_r = -1
+    scored = n_top
+    child_x = np.empty(4, dtype=np.int64)
+    child_y = np.empty(4, dtype=np.int64)
+    child_b = np.empty(4, dtype=np.int64)
+    while size > 0:
+        size -= 1
+        if stack_b[size] <= best:
+            continue
+        x0 = stack_x[size]
+        y0 = stack_y[size]
+        rot = stack_r[size]
+        level = stack_l[size]
+        if level == 0:
+            if not _excluded(x0, y0, rot, n_rot, taken, count, sep_cells, sep_rot):
+                best = stack_b[size]
+                best_x, best_y, best_r = x0, y0, rot
+            continue
+        half = 1 << (level - 1)
+        children = 0
+        for dy in range(2):
+            for dx in range(2):
+                cx = x0 + dx * half
+                cy = y0 + dy * half
+                if cx >= w or cy >= h or free_pooled[level - 1, cy + pad, cx + pad] == 0:
+                    continue
+                bound = _bound(pooled, level - 1, pad, cx, cy, offsets_x, offsets_y, rot)
+                scored += 1
+                if bound <= best:
+                    continue
+                # insertion into the children by ascending bound
+                p = children
+                while p > 0 and child_b[p - 1] > bound:
+                    child_x[p] = child_x[p - 1]
+                    child_y[p] = child_y[p - 1]
+                    child_b[p] = child_b[p - 1]
+                    p -= 1
+                child_x[p] = cx
+                child_y[p] = cy
+                child_b[p] = bound
+                children += 1
+        for c in range(children):
+            stack_x[size] = child_x[c]
+            stack_y[size] = child_y[c]
+            stack_r[size] = rot
+            stack_l[size] = level - 1
+            stack_b[size] = child_b[c]
+            size += 1
+    return best, best_x, best_y, best_r, scored
+
+
+@kernel(nogil=True)
+def exhaustive_scores(values, free, offsets_x, offsets_y):
+    """Every pose's score (n_rot, H, W) by brute force, -1 on cells that are not free:
+    the reference the search is checked and benchmarked against."""
+    h, w = values.shape
+    n_rot = offsets_x.shape[0]
+    out = np.full((n_rot, h, w), -1, dtype=np.int64)
+    for rot in range(n_rot):
+        for y in range(h):
+            for x in range(w):
+                if free[y, x] == 0:
+                    continue
+                total = 0
+                for b in range(offsets_x.shape[1]):
+                    cx = x + offsets_x[rot, b]
+                    cy = y + offsets_y[rot, b]
+                    if 0 <= cx < w and 0 <= cy < h:
+                        total += values[cy, cx]
+                out[rot, y, x] = total
+    return out

@@ -6,15 +6,19 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from maprecog.amcl import LaserFrame
+from maprecog.amcl import LaserFrame, model_range_limits
 from maprecog.amcl.global_search import GlobalSearch
+from maprecog.amcl.map_evidence import MapEvidenceEstimator
+from maprecog.amcl.particles import ParticleSet
+from maprecog.amcl.sensor_models import RayCaster, make_sensor_model
 from maprecog.config import AmclParams
 from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans
-from maprecog.kernels import search
+from maprecog.kernels import search, sensor
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -112,3 +116,74 @@ def test_search_puts_the_first_scan_of_a_bundled_log_where_it_was_recorded():
     error = math.hypot(best.x - truth[0], best.y - truth[1])
     turn = abs(math.remainder(best.yaw - truth[2], 2 * math.pi))
     assert error < 0.3 and turn < math.radians(10), (best, truth)
+
+
+def _mixture_weight(x, y, t, hyps, sigma_xy, sigma_yaw, share, density_u):
+    """U / q from the definition of the seeded start's proposal (plain Python)."""
+    mix = 0.0
+    for hx, hy, ht in hyps:
+        dt = math.atan2(math.sin(t - ht), math.cos(t - ht))
+        d2 = (x - hx) ** 2 + (y - hy) ** 2
+        position = math.exp(-d2 / (2 * sigma_xy**2)) / (2 * math.pi * sigma_xy**2)
+        heading = math.exp(-(dt**2) / (2 * sigma_yaw**2)) / (math.sqrt(2 * math.pi) * sigma_yaw)
+        mix += position * heading
+    return density_u / (share * density_u + (1 - share) * mix / len(hyps))
+
+
+def test_seeded_start_weights_are_uniform_over_the_proposal_density():
+    grid = read_maps([REPO / "maps" / "study.yaml"])[0]
+    free = grid.free_mask
+    free_cells = np.flatnonzero(free.ravel()).astype(np.int64)
+    hyps = np.array([[1.0, 1.5, 0.3], [2.0, 2.5, -2.9]])
+    n = 400
+    x, y, t, w = (np.empty(n) for _ in range(4))
+    state = np.array([np.uint64(7)], dtype=np.uint64)
+    search.seeded_poses(
+        free_cells, grid.width, grid.resolution, hyps, 0.2, 0.1, 0.25, free, n, x, y, t, w, state
+    )
+    density_u = 1.0 / (free_cells.size * grid.resolution**2 * 2 * math.pi)
+    cells = np.floor(np.column_stack((y, x)) / grid.resolution).astype(int)
+    for j in range(n):
+        r, c = cells[j]
+        on_free = 0 <= r < free.shape[0] and 0 <= c < free.shape[1] and free[r, c] == 1
+        want = _mixture_weight(x[j], y[j], t[j], hyps, 0.2, 0.1, 0.25, density_u) if on_free else 0
+        assert w[j] == pytest.approx(want, rel=1e-9, abs=1e-300)
+    near = np.hypot(x - 1.0, y - 1.5) < 0.6
+    assert 0.25 < near.mean() < 0.5  # about (1 - 0.25) / 2 of the draws around the first
+
+
+def test_map_evidence_of_a_seeded_start_matches_the_dense_uniform_estimate():
+    """The evidence is estimated under the uniform prior whether the cloud is a dense uniform
+    one or a budget-sized one drawn around the search's hypotheses (importance weights)."""
+    params = AmclParams()
+    grid = read_maps([REPO / "maps" / "study.yaml"])[0]
+    scan = next(iter(open_scans(REPO / "scans" / "study.csv")))
+    _, range_max = model_range_limits(params, scan.geometry)
+    laser = LaserFrame.build(scan.ranges, scan.geometry, params)
+    model = make_sensor_model(grid, params, range_max)
+    model.prepare(laser)
+    estimator = MapEvidenceEstimator(RayCaster(grid, params, range_max, cached=False), 0.1)
+    free_cells = np.flatnonzero(grid.free_mask.ravel()).astype(np.int64)
+    found = GlobalSearch(grid, params).hypotheses(laser.valid_x, laser.valid_y, 4)
+    hyps = np.array([[h.x, h.y, h.yaw] for h in found])
+
+    def evidence(n: int, seeded: bool, seed: int) -> float:
+        cloud = ParticleSet(n)
+        state = np.array([np.uint64(seed)], dtype=np.uint64)
+        if seeded:
+            w = np.empty(n)
+            search.seeded_poses(
+                free_cells, grid.width, grid.resolution, hyps, 0.2, 0.05, 0.2, grid.free_mask,
+                n, cloud.x, cloud.y, cloud.t, w, state,
+            )  # fmt: skip
+            cloud.w[:n] = w / w.sum()
+            cloud.n = n
+        else:
+            cloud.start_uniform(free_cells, grid.width, grid.resolution, n, state)
+        model.score(cloud, 0, n)
+        filter_evidence = sensor.reweight(cloud.w, cloud.loglik, n)
+        return estimator.estimate(cloud, laser, filter_evidence, model.steering(cloud), state)
+
+    dense = np.mean([evidence(int(3000 * grid.free_area), False, s).log_evidence for s in (1, 2)])
+    seeded = np.mean([evidence(2000, True, s).log_evidence for s in (1, 2, 3)])
+    assert abs(seeded - dense) < 1.0, (seeded, dense)

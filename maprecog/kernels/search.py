@@ -13,9 +13,12 @@ the exact maximum of the score over all free cells and headings.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from maprecog.kernels.jit import kernel
+from maprecog.kernels.rng import normal_quantile, uniform
 
 
 @kernel(nogil=True)
@@ -198,3 +201,68 @@ def exhaustive_scores(values, free, offsets_x, offsets_y):
                         total += values[cy, cx]
                 out[rot, y, x] = total
     return out
+
+
+@kernel(nogil=True)
+def seeded_poses(
+    free_cells, width, resolution, hypotheses, sigma_xy, sigma_yaw, uniform_share, free,
+    n, out_x, out_y, out_t, out_w, state,
+):  # fmt: skip
+    """``n`` poses drawn from q = s U + (1 - s) / K sum_k N(h_k; sigma), with importance
+    weights U / q against the uniform prior U over the free cells and headings.
+
+    ``hypotheses``: (K, 3) poses (m, rad); the Gaussian is over x, y (``sigma_xy``)
+    and the wrapped heading (``sigma_yaw``). A draw off the free cells has U = 0 and
+    weight 0. The weights are returned unnormalised in ``out_w``; the filter's
+    evidence computed with them (normalised) estimates the evidence under U, as a
+    dense uniform cloud does.
+    """
+    k_count = hypotheses.shape[0]
+    h, w = free.shape
+    inv_res = 1.0 / resolution
+    cells = free_cells.shape[0]
+    area = cells * resolution * resolution
+    density_u = 1.0 / (area * 2.0 * math.pi)
+    norm_xy = 1.0 / (2.0 * math.pi * sigma_xy * sigma_xy)
+    norm_yaw = 1.0 / (math.sqrt(2.0 * math.pi) * sigma_yaw)
+    for j in range(n):
+        if k_count == 0 or uniform(state) < uniform_share:
+            cell = free_cells[int(uniform(state) * cells)]
+            x = (cell % width + uniform(state)) * resolution
+            y = (cell // width + uniform(state)) * resolution
+            t = (2.0 * uniform(state) - 1.0) * math.pi
+        else:
+            k = min(int(uniform(state) * k_count), k_count - 1)
+            x = hypotheses[k, 0] + sigma_xy * normal_quantile(_open_unit(state))
+            y = hypotheses[k, 1] + sigma_xy * normal_quantile(_open_unit(state))
+            t = hypotheses[k, 2] + sigma_yaw * normal_quantile(_open_unit(state))
+            t = math.atan2(math.sin(t), math.cos(t))
+        out_x[j] = x
+        out_y[j] = y
+        out_t[j] = t
+        cx = int(math.floor(x * inv_res))
+        cy = int(math.floor(y * inv_res))
+        if not (0 <= cx < w and 0 <= cy < h) or free[cy, cx] == 0:
+            out_w[j] = 0.0
+            continue
+        mixture = 0.0
+        for k in range(k_count):
+            dx = x - hypotheses[k, 0]
+            dy = y - hypotheses[k, 1]
+            dt = (t - hypotheses[k, 2] + math.pi) % (2.0 * math.pi) - math.pi
+            mixture += (
+                norm_xy * math.exp(-(dx * dx + dy * dy) / (2.0 * sigma_xy * sigma_xy))
+                * norm_yaw * math.exp(-(dt * dt) / (2.0 * sigma_yaw * sigma_yaw))
+            )  # fmt: skip
+        q = (
+            density_u
+            if k_count == 0
+            else uniform_share * density_u + (1.0 - uniform_share) * (mixture / k_count)
+        )
+        out_w[j] = density_u / q
+
+
+@kernel(nogil=True)
+def _open_unit(state):
+    """Uniform in (0, 1): the centre of one of 2^53 bins."""
+    return uniform(state) + 0.5 / 9007199254740992.0

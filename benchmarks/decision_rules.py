@@ -64,7 +64,7 @@ def main() -> None:
     for label, (maps, scans) in sets.items():
         logs = find_logs(scans, [".csv"])
         for seed in seeds:
-            ev = evaluate([str(maps)], logs, RunParams(seed=seed), keep_results=True)
+            ev = evaluate([str(maps)], logs, RunParams(seed=seed), workers=0, keep_results=True)
             truths = {r.log: r.truth for r in ev.runs}
             for name, (rule, min_fit, explained) in RULES.items():
                 right = wrong = 0

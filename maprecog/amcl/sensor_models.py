@@ -64,24 +64,21 @@ class RayCaster:
         self.range_max = range_max
         self.resolution = grid.resolution
         self.block = field.cell_distances((grid.cells != 0).astype(np.uint8))
-        self.range_table = None
+        # (table, block cells, scale, bin cos, bin sin) of the memoised casts, or None.
+        self.range_tables = None
         b = RANGE_TABLE_BLOCK
         cells = ((grid.width + b - 1) // b) * ((grid.height + b - 1) // b)
         if cached and cells * RANGE_TABLE_BINS * 2 <= RANGE_TABLE_LIMIT:
             # Zeroed up front: pages the system zeroes on first touch cost more
             # than the casts they save.
-            self.range_table = np.full((cells, RANGE_TABLE_BINS), 0, dtype=np.uint16)
+            table = np.full((cells, RANGE_TABLE_BINS), 0, dtype=np.uint16)
             angles = np.arange(RANGE_TABLE_BINS) * (2.0 * math.pi / RANGE_TABLE_BINS)
-            self.bin_cos, self.bin_sin = np.cos(angles), np.sin(angles)
-            max_cells = range_max / self.resolution
-            self.range_scale = min(16.0, 65_000.0 / (max_cells + 1.0))
-            self.range_tables = (
-                self.range_table, RANGE_TABLE_BLOCK, self.range_scale, self.bin_cos, self.bin_sin
-            )
+            scale = min(16.0, 65_000.0 / (range_max / self.resolution + 1.0))
+            self.range_tables = (table, b, scale, np.cos(angles), np.sin(angles))
 
     def score(self, laser: LaserFrame, x, y, t, n: int, out, product: bool = False) -> None:
         """``out[j]``: log of nav2's 1 + sum pz^3 at pose j, or with ``product`` sum log pz."""
-        if self.range_table is not None:
+        if self.range_tables is not None:
             sensor.beam_cached(
                 x, y, t, n, self.laser_pose, laser.bearings, laser.ranges, self.block,
                 self.range_tables, self.resolution, self.range_max, self.mixture, product, out,
@@ -215,9 +212,9 @@ class LikelihoodFieldProbModel(_FieldEndpoints):
         self.params = params
         self.dist = _distance_field(grid, params)
         mixture = (params.z_hit, params.z_rand, params.sigma_hit, range_max)
-        self.off_map_score = float(sensor.score_table(_far_distance(params), *mixture, 1)[0, 0])
-        self.log_score = sensor.score_table(self.dist, *mixture, 1)
-        self.log_field = (self.log_score, self.dist, self.off_map_score)
+        off_map = float(sensor.score_table(_far_distance(params), *mixture, 1)[0, 0])
+        # (log pz per cell, distance per cell, log pz off the map), as the kernel takes them
+        self.log_field = (sensor.score_table(self.dist, *mixture, 1), self.dist, off_map)
         self.beam_skip = (
             params.do_beamskip,
             params.beam_skip_distance,

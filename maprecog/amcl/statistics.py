@@ -29,16 +29,15 @@ class CloudStatistics:
         self.free = grid.free_mask
         self.inv_resolution = 1.0 / grid.resolution
         table = next_power_of_two(2 * capacity + 1)
-        self.keys = np.empty(table, dtype=np.int64)
-        self.parent = np.empty(table, dtype=np.int64)
-        self.used_slots = np.empty(table, dtype=np.int64)
-        self.slot_of = np.empty(capacity, dtype=np.int64)
-        self.cluster_w = np.empty(table)
-        self.cluster_sums = np.empty((table, 6))
+        # keys, parent, slot_of, used slots, cluster weights, cluster sums (stats.cloud_stats)
         self.scratch = (
-            self.keys, self.parent, self.slot_of, self.used_slots, self.cluster_w,
-            self.cluster_sums,
-        )  # fmt: skip
+            np.empty(table, dtype=np.int64),
+            np.empty(table, dtype=np.int64),
+            np.empty(capacity, dtype=np.int64),
+            np.empty(table, dtype=np.int64),
+            np.empty(table),
+            np.empty((table, 6)),
+        )
         self.out = np.empty(stats.SUMMARY_SIZE)
 
     def summarise(self, cloud: ParticleSet) -> CloudSummary:

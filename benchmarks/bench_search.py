@@ -57,16 +57,10 @@ def main() -> None:
     # compile once, on a tiny problem, so no row pays for it
     tiny = np.zeros((4, 4), dtype=np.uint8)
     offs = np.zeros((1, 1), dtype=np.int32)
-    search.best_pose(
-        search.pooled_levels(tiny, 1),
-        search.pooled_levels(tiny + 1, 1),
-        offs,
-        offs,
-        np.zeros((1, 3), dtype=np.int64),
-        0,
-        0.0,
-        0,
-    )
+    search.best_poses(
+        search.pooled_levels(tiny, 1), search.pooled_levels(tiny + 1, 1), offs, offs, 0, 1, 1,
+        0.0, 0,
+    )  # fmt: skip
     search.exhaustive_scores(tiny, tiny, offs, offs)
     print(
         "| map | search grid (cells) | headings x beams | build (s) | best pose (ms, nodes) "

@@ -9,7 +9,14 @@ import threading
 
 import click
 
-from maprecog.config import COV_NORMS, DECISION_RULES, LASER_MODELS, LIKELIHOODS, MOTION_MODELS
+from maprecog.config import (
+    COV_NORMS,
+    DECISION_RULES,
+    GLOBAL_STARTS,
+    LASER_MODELS,
+    LIKELIHOODS,
+    MOTION_MODELS,
+)
 
 
 def _compose(*decorators):
@@ -116,12 +123,19 @@ amcl_options = _compose(
         help="Odometry motion model (nav2 robot_model_type).",
     ),
     click.option(
+        "--global-start",
+        type=click.Choice(GLOBAL_STARTS),
+        default=None,
+        help="How each map's filter finds the robot at the first scan: 'uniform' (default) "
+        "scores a dense uniform cloud, 'search' draws the cloud around the best poses of "
+        "a global scan match (see docs/method.md).",
+    ),
+    click.option(
         "--max-particles",
         type=click.IntRange(1),
         default=None,
         help="Fewest particles of the KLD upper bound; bigger maps get more "
-        "(particles_per_m2), and the first, global update scores a denser uniform "
-        "cloud (initial_particles_per_m2; see docs/method.md).",
+        "(particles_per_m2, up to search_max_particles after a search start).",
     ),
     click.option(
         "--min-particles",
@@ -238,6 +252,7 @@ def build_run_params(
     params_file,
     laser_model_type,
     robot_model_type,
+    global_start,
     max_particles,
     min_particles,
     max_beams,
@@ -272,6 +287,7 @@ def build_run_params(
     named = {
         "laser_model_type": laser_model_type,
         "robot_model_type": robot_model_type,
+        "global_start": global_start,
         "max_particles": max_particles,
         "min_particles": min_particles,
         "max_beams": max_beams,

@@ -20,6 +20,7 @@ LASER_MODELS = ("likelihood_field", "beam", "likelihood_field_prob")
 MOTION_MODELS = ("differential", "omnidirectional")
 LIKELIHOODS = ("full", "covariance", "invalid", "evidence")
 DECISION_RULES = ("maprecog", "paper")
+GLOBAL_STARTS = ("search", "uniform")
 COV_NORMS = ("diag", "frobenius", "trace", "det")
 # Hard cap on one map's particles (about 200 MB of buffers).
 PARTICLE_LIMIT = 2_000_000
@@ -97,6 +98,13 @@ class AmclParams:
     particles_per_m2: float = 100.0
     particle_area_exponent: float = 0.7
     initial_particles_per_m2: float = 3000.0
+    # maprecog's global start: "uniform" scores a dense uniform cloud
+    # (initial_particles_per_m2); "search" draws the first cloud around the best
+    # poses of a branch-and-bound scan match (search_hypotheses of them) plus a
+    # uniform share (docs/method.md: it answers sooner, but decides later).
+    global_start: str = "uniform"
+    search_hypotheses: int = 4
+    search_max_particles: int = 50000  # the budget's cap after a search start
     pf_err: float = 0.05
     pf_z: float = 0.99
     resample_interval: int = 1
@@ -174,6 +182,19 @@ class AmclParams:
             _finite(self.initial_particles_per_m2) and self.initial_particles_per_m2 >= 0,
             "initial_particles_per_m2 must be a finite number >= 0",
         )
+        _check(
+            self.global_start in GLOBAL_STARTS,
+            f"global_start must be one of {GLOBAL_STARTS}, not {self.global_start!r}",
+        )
+        _check(
+            isinstance(self.search_hypotheses, int) and self.search_hypotheses >= 1,
+            "search_hypotheses must be an integer >= 1",
+        )
+        _check(
+            isinstance(self.search_max_particles, int)
+            and self.search_max_particles >= self.max_particles,
+            "search_max_particles must be an integer >= max_particles",
+        )
         _check(0 < self.pf_err < 1, "pf_err must be in (0, 1)")
         _check(
             0.5 <= self.pf_z < 1,
@@ -209,10 +230,13 @@ class AmclParams:
         if free_area > ref:
             area = ref * (free_area / ref) ** self.particle_area_exponent
         scaled = math.ceil(self.particles_per_m2 * area)
-        return int(min(max(self.max_particles, scaled), PARTICLE_LIMIT))
+        cap = self.search_max_particles if self.global_start == "search" else PARTICLE_LIMIT
+        return int(min(max(self.max_particles, scaled), cap, PARTICLE_LIMIT))
 
     def initial_count(self, free_area: float) -> int:
-        """Particles of the first update: a dense uniform cloud, cut to the budget by resampling.
+        """Particles of the first update. A search start draws the budget around the
+        search's hypotheses; a uniform start scores a dense uniform cloud, cut to the
+        budget by resampling.
 
         From a uniform start a beam model's peak (about 0.2 m by 6 degrees)
         holds a few millionths of a building's poses; at the budget's density
@@ -220,7 +244,7 @@ class AmclParams:
         noise. One dense likelihood-field pass is cheap; the beam model would ray
         cast every particle of it, so it starts at the budget (docs/method.md).
         """
-        if self.laser_model_type == "beam":
+        if self.global_start == "search" or self.laser_model_type == "beam":
             return self.particle_budget(free_area)
         dense = math.ceil(self.initial_particles_per_m2 * free_area)
         return int(max(self.particle_budget(free_area), min(dense, PARTICLE_LIMIT)))

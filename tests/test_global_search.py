@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from maprecog.amcl import LaserFrame, model_range_limits
+from maprecog.amcl import LaserFrame, MapFilter, model_range_limits
+from maprecog.amcl.filter import SEEDED_UNIFORM_SHARE
 from maprecog.amcl.global_search import GlobalSearch
 from maprecog.amcl.map_evidence import MapEvidenceEstimator
 from maprecog.amcl.particles import ParticleSet
@@ -57,9 +58,27 @@ def _random_problem(seed: int):
     return values, free, ox, oy
 
 
+def _search(values, free, ox, oy, levels, count, sep_cells=0.0, sep_rot=0, parts=1):
+    """best_poses over ``parts`` heading ranges, merged as GlobalSearch merges them."""
+    pooled, free_pooled = search.pooled_levels(values, levels), search.pooled_levels(free, levels)
+    n_rot = ox.shape[0]
+    bounds = [n_rot * k // parts for k in range(parts + 1)]
+    tables = [
+        search.best_poses(
+            pooled, free_pooled, ox, oy, bounds[k], bounds[k + 1], count, sep_cells, sep_rot
+        )
+        for k in range(parts)
+    ]
+    if parts == 1:
+        return tables[0][0][: tables[0][1]]
+    stacked = np.concatenate([t[0][: t[1]] for t in tables])
+    found, kept = search.merge_poses(stacked, stacked.shape[0], count, n_rot, sep_cells, sep_rot)
+    return found[:kept]
+
+
 @settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.integers(0, 4))
-def test_branch_and_bound_finds_the_exhaustive_best_pose(seed, levels):
+@given(st.integers(0, 2**32 - 1), st.integers(0, 4), st.integers(1, 3))
+def test_branch_and_bound_finds_the_exhaustive_best_pose(seed, levels, parts):
     values, free, ox, oy = _random_problem(seed)
     exhaustive = search.exhaustive_scores(values, free, ox, oy)
     # the reference: the same sum over beams, in plain numpy
@@ -72,36 +91,32 @@ def test_branch_and_bound_finds_the_exhaustive_best_pose(seed, levels):
             for b in range(ox.shape[1])
         )
         np.testing.assert_array_equal(exhaustive[rot], np.where(free == 1, want, -1))
-    taken = np.zeros((3, 3), dtype=np.int64)
-    score, x, y, rot, _ = search.best_pose(
-        search.pooled_levels(values, levels), search.pooled_levels(free, levels), ox, oy, taken,
-        0, 0.0, 0,
-    )  # fmt: skip
-    assert score == exhaustive.max()
-    if score >= 0:
+    for count in (1, 3):
+        found = _search(values, free, ox, oy, levels, count, 2.0, 1, min(parts, ox.shape[0]))
+        if exhaustive.max() < 0:
+            assert found.shape[0] == 0
+            continue
+        score, x, y, rot = found[0]
+        assert score == exhaustive.max()
         assert exhaustive[rot, y, x] == score
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.integers(0, 2**32 - 1))
-def test_each_further_hypothesis_is_the_best_outside_the_earlier_ones(seed):
+@given(st.integers(0, 2**32 - 1), st.integers(1, 2))
+def test_further_hypotheses_are_real_sorted_and_separated(seed, parts):
     values, free, ox, oy = _random_problem(seed)
     exhaustive = search.exhaustive_scores(values, free, ox, oy)
-    pooled, free_pooled = search.pooled_levels(values, 3), search.pooled_levels(free, 3)
     n_rot = ox.shape[0]
-    taken = np.zeros((3, 3), dtype=np.int64)
-    rr, yy, xx = np.meshgrid(np.arange(n_rot), *map(np.arange, values.shape), indexing="ij")
-    allowed = exhaustive >= 0
-    for k in range(3):
-        score, x, y, rot, _ = search.best_pose(pooled, free_pooled, ox, oy, taken, k, 2.0, 1)
-        want = exhaustive[allowed].max() if allowed.any() else -1
-        assert score == want
-        if score < 0:
-            break
-        taken[k] = (x, y, rot)
-        dr = np.abs(rr - rot) % n_rot
-        near = ((xx - x) ** 2 + (yy - y) ** 2 <= 4.0) & (np.minimum(dr, n_rot - dr) <= 1)
-        allowed &= ~near
+    found = _search(values, free, ox, oy, 3, 4, 2.0, 1, min(parts, n_rot))
+    scores = found[:, 0]
+    assert np.all(np.diff(scores) <= 0)
+    for score, x, y, rot in found:
+        assert exhaustive[rot, y, x] == score
+    for i in range(len(found)):
+        for j in range(i):
+            dx, dy = found[i, 1] - found[j, 1], found[i, 2] - found[j, 2]
+            dr = abs(found[i, 3] - found[j, 3]) % n_rot
+            assert dx * dx + dy * dy > 4.0 or min(dr, n_rot - dr) > 1
 
 
 def test_search_puts_the_first_scan_of_a_bundled_log_where_it_was_recorded():
@@ -187,3 +202,29 @@ def test_map_evidence_of_a_seeded_start_matches_the_dense_uniform_estimate():
     dense = np.mean([evidence(int(3000 * grid.free_area), False, s).log_evidence for s in (1, 2)])
     seeded = np.mean([evidence(2000, True, s).log_evidence for s in (1, 2, 3)])
     assert abs(seeded - dense) < 1.0, (seeded, dense)
+
+
+def test_relocalised_filter_draws_its_cloud_where_the_log_was_recorded():
+    """A filter re-localised from a bundled log's first scan holds the budget's particles,
+    about (1 - s) / K of them around the ground-truth pose (the search's best), and
+    weights that sum to 1 and are 0 exactly off the free cells."""
+    params = AmclParams()
+    grid = read_maps([REPO / "maps" / "study.yaml"])[0]
+    scan = next(iter(open_scans(REPO / "scans" / "study.csv")))
+    _, range_max = model_range_limits(params, scan.geometry)
+    laser = LaserFrame.build(scan.ranges, scan.geometry, params)
+    flt = MapFilter(grid, params, range_max, seed=3)
+    found = flt.relocalise(laser.valid_x, laser.valid_y)
+    assert flt.n == flt.capacity and len(found) == params.search_hypotheses
+    poses, weights = flt.cloud()
+    truth = grid.world_to_map(*scan.gt)
+    near = np.hypot(poses[:, 0] - truth[0], poses[:, 1] - truth[1]) < 0.8
+    share = (1 - SEEDED_UNIFORM_SHARE) / params.search_hypotheses
+    assert 0.7 * share < near.mean() < 1.6 * share
+    assert weights.sum() == pytest.approx(1.0)
+    # a draw off the free cells has prior 0, so weight 0; every other draw weighs > 0
+    cells = np.floor(poses[:, :2] / grid.resolution).astype(int)
+    inside = (cells >= 0).all(axis=1) & (cells[:, 0] < grid.width) & (cells[:, 1] < grid.height)
+    on_free = np.zeros(flt.n, dtype=bool)
+    on_free[inside] = grid.free_mask[cells[inside, 1], cells[inside, 0]] == 1
+    np.testing.assert_array_equal(weights > 0, on_free)

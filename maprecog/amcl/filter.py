@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from maprecog.amcl.chunks import ChunkPool, run_in_chunks
+from maprecog.amcl.global_search import GlobalSearch, PoseHypothesis
 from maprecog.amcl.laser import LaserFrame
 from maprecog.amcl.map_evidence import MapEvidenceEstimator
 from maprecog.amcl.motion_models import OdometryStep, make_motion_model
@@ -40,12 +41,21 @@ class FilterStep:
     covariance: np.ndarray  # 3x3 over x, y, yaw (nav2's /amcl_pose layout)
 
 
-class MapFilter:
-    """AMCL with global (uniform) initialisation on one map.
+# The share of a seeded cloud drawn uniformly over the free space, so a search
+# that missed the pose cannot lock the filter out of it.
+SEEDED_UNIFORM_SHARE = 0.2
 
-    The first update scores a dense uniform cloud (``initial_count``) and
-    resamples it to at most the KLD bound's ``capacity``; the dense buffers are
-    then given back.
+
+class MapFilter:
+    """AMCL with global initialisation on one map.
+
+    With ``global_start`` "search" the first update draws the
+    budget's particles around the best poses of a global scan match of its
+    scan (:mod:`maprecog.amcl.global_search`) and a uniform share, weighted
+    against the uniform prior, so the map evidence stays an estimate of
+    p(z | map). With "uniform" (the default) it scores a dense uniform cloud
+    (``initial_count``) and resamples it to at most the KLD bound's
+    ``capacity``; the dense buffers are then given back.
     """
 
     def __init__(
@@ -81,9 +91,13 @@ class MapFilter:
         self.update_seconds = 0.0  # wall time of the last update, to balance maps over threads
         start = params.initial_count(grid.free_area)
         self.particles = ParticleSet(start)
-        self.particles.start_uniform(
-            self.resampler.free_cells, grid.width, grid.resolution, start, self.state
-        )
+        self.search: GlobalSearch | None = None
+        if params.global_start == "search":
+            self.search = GlobalSearch(grid, params)  # the cloud is drawn at the first scan
+        else:
+            self.particles.start_uniform(
+                self.resampler.free_cells, grid.width, grid.resolution, start, self.state
+            )
 
     @property
     def n(self) -> int:
@@ -99,6 +113,8 @@ class MapFilter:
     ) -> FilterStep:
         """Motion (unless first), sensor, reweight, map evidence, resample (per interval)."""
         started = time.perf_counter()
+        if self.updates == 0 and self.search is not None:
+            self.relocalise(laser.valid_x, laser.valid_y)
         n = self.n
         filter_evidence = self.move_and_score(odom_old, odom_new, laser)
         evidence = self.evidence.estimate(
@@ -121,6 +137,30 @@ class MapFilter:
             pose=summary.pose,
             covariance=summary.covariance,
         )
+
+    def relocalise(self, x: np.ndarray, y: np.ndarray) -> list[PoseHypothesis]:
+        """Start the filter afresh from a global search of the endpoints (x, y) (m, base
+        frame): the budget's particles around the search's hypotheses and a uniform
+        share, weighted against the uniform prior; return the hypotheses.
+
+        The first update of a "search" start does this with its scan. A caller
+        that finds the filter lost calls it, then updates without an odometry step
+        (``update(None, odom, laser)``): that update's evidence is again an
+        estimate of p(z | map) under the uniform prior.
+        """
+        if self.search is None:
+            self.search = GlobalSearch(self.grid, self.params)
+        found = self.search.hypotheses(x, y, self.params.search_hypotheses, self.chunks)
+        hypotheses = np.array([[h.x, h.y, h.yaw] for h in found], dtype=np.float64)
+        if self.particles.size < self.capacity:
+            self.particles = ParticleSet(self.capacity)
+        self.particles.start_seeded(
+            self.resampler.free_cells, self.statistics.free, self.grid.resolution,
+            hypotheses.reshape(-1, 3), self.search.spread(found), SEEDED_UNIFORM_SHARE,
+            self.capacity, self.state,
+        )  # fmt: skip
+        self.recovery.reset()
+        return found
 
     def move_and_score(
         self, odom_old: np.ndarray | None, odom_new: np.ndarray, laser: LaserFrame

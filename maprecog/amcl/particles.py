@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from maprecog.kernels import resample
+from maprecog.kernels import resample, search
 
 
 class ParticleSet:
@@ -39,6 +39,31 @@ class ParticleSet:
         )
         self.n = count
         self.w[:count] = 1.0 / count
+
+    def start_seeded(
+        self,
+        free_cells: np.ndarray,
+        grid_free: np.ndarray,
+        resolution: float,
+        hypotheses: np.ndarray,
+        spread: tuple[float, float],
+        uniform_share: float,
+        count: int,
+        state,
+    ) -> None:
+        """``count`` poses drawn around ``hypotheses`` ((K, 3) x, y, yaw; ``spread`` the
+        position and yaw sigmas) and a uniform share over the free cells, weighted by
+        the uniform prior over the proposal's density (normalised).
+
+        ``grid_free``: the map's free mask (uint8, 1 on a free cell). With no
+        hypothesis every pose is uniform and the weights are equal.
+        """
+        search.seeded_poses(
+            free_cells, grid_free.shape[1], resolution, hypotheses, spread[0], spread[1],
+            uniform_share, grid_free, count, self.x, self.y, self.t, self.w, state,
+        )  # fmt: skip
+        self.w[:count] /= self.w[:count].sum()
+        self.n = count
 
     def assign(self, x: np.ndarray, y: np.ndarray, t: np.ndarray, w: np.ndarray) -> None:
         """Make the first ``x.size`` slots the cloud: poses (map frame) and normalised weights."""

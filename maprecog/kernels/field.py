@@ -40,31 +40,53 @@ def _envelope_1d(f, n, d, v, z):
         d[q] = (q - v[k]) * (q - v[k]) + f[v[k]]
 
 
+_BLOCK = 16  # lines transposed together, so both passes read and write whole cache lines
+
+
 @kernel(nogil=True)
 def squared_edt(targets):
     """Squared distance in cells from every cell to the nearest cell where targets != 0.
 
-    With no target cell at all, every entry is 1e20 (``_INF``).
+    With no target cell at all, every entry is 1e20 (``_INF``). The first pass
+    (distance along each row to the row's nearest target, two sweeps) is stored
+    transposed, so the second pass (the lower envelope along each column) also
+    runs over contiguous memory; lines go in blocks of ``_BLOCK``.
     """
     h, w = targets.shape
+    rows_t = np.empty((w, h), dtype=np.float64)  # [c, r]: squared distance along row r
+    line = np.empty((_BLOCK, w), dtype=np.float64)
+    for r0 in range(0, h, _BLOCK):
+        lines = min(_BLOCK, h - r0)
+        for i in range(lines):
+            r = r0 + i
+            last = -1
+            for c in range(w):
+                if targets[r, c] != 0:
+                    last = c
+                line[i, c] = c - last if last >= 0 else _INF
+            last = -1
+            for c in range(w - 1, -1, -1):
+                if targets[r, c] != 0:
+                    last = c
+                if last >= 0 and last - c < line[i, c]:
+                    line[i, c] = last - c
+            for c in range(w):
+                d = line[i, c]
+                line[i, c] = d * d if d < _INF else _INF
+        for c in range(w):
+            for i in range(lines):
+                rows_t[c, r0 + i] = line[i, c]
     out = np.empty((h, w), dtype=np.float64)
-    m = max(h, w)
-    f = np.empty(m, dtype=np.float64)
-    d = np.empty(m, dtype=np.float64)
-    v = np.empty(m, dtype=np.int64)
-    z = np.empty(m + 1, dtype=np.float64)
-    for c in range(w):
+    d = np.empty((_BLOCK, h), dtype=np.float64)
+    v = np.empty(h, dtype=np.int64)
+    z = np.empty(h + 1, dtype=np.float64)
+    for c0 in range(0, w, _BLOCK):
+        lines = min(_BLOCK, w - c0)
+        for i in range(lines):
+            _envelope_1d(rows_t[c0 + i], h, d[i], v, z)
         for r in range(h):
-            f[r] = 0.0 if targets[r, c] != 0 else _INF
-        _envelope_1d(f, h, d, v, z)
-        for r in range(h):
-            out[r, c] = d[r]
-    for r in range(h):
-        for c in range(w):
-            f[c] = out[r, c]
-        _envelope_1d(f, w, d, v, z)
-        for c in range(w):
-            out[r, c] = min(d[c], _INF)
+            for i in range(lines):
+                out[r, c0 + i] = min(d[i, r], _INF)
     return out
 
 

@@ -22,6 +22,20 @@ from maprecog.kernels.rng import normal_quantile, uniform
 
 
 @kernel(nogil=True)
+def blocks_any(mask, factor):
+    """uint8 (ceil(H / f), ceil(W / f)): 1 where any cell of the f x f block of ``mask``
+    (uint8, (H, W)) is not 0."""
+    h, w = mask.shape
+    out = np.zeros(((h + factor - 1) // factor, (w + factor - 1) // factor), dtype=np.uint8)
+    for r in range(h):
+        br = r // factor
+        for c in range(w):
+            if mask[r, c] != 0:
+                out[br, c // factor] = 1
+    return out
+
+
+@kernel(nogil=True)
 def pooled_levels(values, levels):
     """(levels + 1, H + P, W + P) uint8, P = 2^levels - 1: entry [l, Y, X] is the maximum
     of ``values`` (uint8, (H, W)) over the 2^l x 2^l window whose first cell is
@@ -64,27 +78,64 @@ def _bound(pooled, level, pad, x0, y0, offsets_x, offsets_y, rot):
 
 
 @kernel(nogil=True)
-def _excluded(x, y, rot, n_rot, taken, count, sep_cells, sep_rot):
-    """True if (x, y, rot) is within ``sep_cells`` and ``sep_rot`` headings of a taken pose."""
-    for k in range(count):
-        dx = x - taken[k, 0]
-        dy = y - taken[k, 1]
-        dr = abs(rot - taken[k, 2]) % n_rot
-        dr = min(dr, n_rot - dr)
-        if dx * dx + dy * dy <= sep_cells * sep_cells and dr <= sep_rot:
-            return True
-    return False
+def _near(x, y, rot, kx, ky, krot, n_rot, sep_cells, sep_rot):
+    """True if (x, y, rot) is within ``sep_cells`` and ``sep_rot`` headings of (kx, ky, krot)."""
+    dx = x - kx
+    dy = y - ky
+    dr = abs(rot - krot) % n_rot
+    dr = min(dr, n_rot - dr)
+    return dx * dx + dy * dy <= sep_cells * sep_cells and dr <= sep_rot
 
 
 @kernel(nogil=True)
-def best_pose(pooled, free_pooled, offsets_x, offsets_y, taken, count, sep_cells, sep_rot):
-    """The highest-scoring free pose not within the separation of the first ``count``
-    rows of ``taken`` (x, y, heading index): (score, x, y, heading, nodes scored).
+def _keep(found, kept, score, x, y, rot, n_rot, sep_cells, sep_rot):
+    """Add a pose to ``found`` (rows score, x, y, heading; ``kept`` rows in use, best first)
+    unless a kept pose as good is near it; drop the kept poses near it that score
+    less, and the worst if the table is full. Return the new row count."""
+    for k in range(kept):
+        if found[k, 0] >= score and _near(
+            x, y, rot, found[k, 1], found[k, 2], found[k, 3], n_rot, sep_cells, sep_rot
+        ):
+            return kept
+    if kept == found.shape[0] and score <= found[kept - 1, 0]:
+        return kept
+    j = 0
+    for k in range(kept):
+        if not _near(x, y, rot, found[k, 1], found[k, 2], found[k, 3], n_rot, sep_cells, sep_rot):
+            for c in range(4):
+                found[j, c] = found[k, c]
+            j += 1
+    kept = j
+    if kept == found.shape[0]:
+        kept -= 1
+    p = kept
+    while p > 0 and found[p - 1, 0] < score:
+        for c in range(4):
+            found[p, c] = found[p - 1, c]
+        p -= 1
+    found[p, 0] = score
+    found[p, 1] = x
+    found[p, 2] = y
+    found[p, 3] = rot
+    return kept + 1
+
+
+@kernel(nogil=True)
+def best_poses(
+    pooled, free_pooled, offsets_x, offsets_y, rot_start, rot_stop, count, sep_cells, sep_rot
+):  # fmt: skip
+    """The best free poses at headings ``rot_start`` .. ``rot_stop - 1``, at most ``count``
+    of them, no two within ``sep_cells`` cells and ``sep_rot`` headings of each other:
+    (rows of score, x, y, heading, best first; rows in use; nodes scored).
 
     ``pooled``, ``free_pooled``: :func:`pooled_levels` of the values and of the
     free mask (1 on a free cell) of the search grid; ``offsets_x``/``offsets_y``
     (n_rot, beams) int32: each beam's endpoint cell relative to the pose's cell at
-    each heading. Score -1 when no pose is left.
+    each heading. One depth-first pass, children best first; a node is pruned when
+    its bound is not above the worst kept score once ``count`` poses are kept, so
+    the first row is the exact best pose. A pose reached at the leaves is kept
+    unless a kept pose at least as good is near it, and it displaces the worse
+    kept poses near it: the rows are the best of the local maxima the pass reached.
     """
     levels = pooled.shape[0] - 1
     pad = (1 << levels) - 1
@@ -94,11 +145,11 @@ def best_pose(pooled, free_pooled, offsets_x, offsets_y, taken, count, sep_cells
     step = 1 << levels
     tops_x = (w + step - 1) // step
     tops_y = (h + step - 1) // step
-    n_top = tops_x * tops_y * n_rot
+    n_top = tops_x * tops_y * max(rot_stop - rot_start, 0)
     top_bound = np.empty(n_top, dtype=np.int64)
     top_key = np.empty((n_top, 3), dtype=np.int64)
     k = 0
-    for rot in range(n_rot):
+    for rot in range(rot_start, rot_stop):
         for ty in range(tops_y):
             for tx in range(tops_x):
                 x0 = tx * step
@@ -129,24 +180,25 @@ def best_pose(pooled, free_pooled, offsets_x, offsets_y, taken, count, sep_cells
         stack_l[size] = levels
         stack_b[size] = top_bound[j]
         size += 1
-    best = -1
-    best_x = best_y = best_r = -1
+    found = np.zeros((max(count, 1), 4), dtype=np.int64)
+    kept = 0
+    floor = -1  # a node must bound above it: the worst kept score once the table is full
     scored = n_top
     child_x = np.empty(4, dtype=np.int64)
     child_y = np.empty(4, dtype=np.int64)
     child_b = np.empty(4, dtype=np.int64)
-    while size > 0:
+    while size > 0 and count > 0:
         size -= 1
-        if stack_b[size] <= best:
+        if stack_b[size] <= floor:
             continue
         x0 = stack_x[size]
         y0 = stack_y[size]
         rot = stack_r[size]
         level = stack_l[size]
         if level == 0:
-            if not _excluded(x0, y0, rot, n_rot, taken, count, sep_cells, sep_rot):
-                best = stack_b[size]
-                best_x, best_y, best_r = x0, y0, rot
+            kept = _keep(found, kept, stack_b[size], x0, y0, rot, n_rot, sep_cells, sep_rot)
+            if kept == count:
+                floor = found[count - 1, 0]
             continue
         half = 1 << (level - 1)
         children = 0
@@ -158,7 +210,7 @@ def best_pose(pooled, free_pooled, offsets_x, offsets_y, taken, count, sep_cells
                     continue
                 bound = _bound(pooled, level - 1, pad, cx, cy, offsets_x, offsets_y, rot)
                 scored += 1
-                if bound <= best:
+                if bound <= floor:
                     continue
                 # insertion into the children by ascending bound
                 p = children
@@ -178,7 +230,23 @@ def best_pose(pooled, free_pooled, offsets_x, offsets_y, taken, count, sep_cells
             stack_l[size] = level - 1
             stack_b[size] = child_b[c]
             size += 1
-    return best, best_x, best_y, best_r, scored
+    return found, kept, scored
+
+
+@kernel(nogil=True)
+def merge_poses(found, kept, count, n_rot, sep_cells, sep_rot):
+    """The best ``count`` of the rows of several :func:`best_poses` tables (stacked in
+    ``found``, ``kept`` rows in use), taken best first as :func:`best_poses` keeps them."""
+    out = np.zeros((max(count, 1), 4), dtype=np.int64)
+    rows = 0
+    order = np.argsort(-found[:kept, 0], kind="mergesort")
+    for i in range(kept):
+        k = order[i]
+        rows = _keep(
+            out, rows, found[k, 0], found[k, 1], found[k, 2], found[k, 3], n_rot, sep_cells,
+            sep_rot,
+        )  # fmt: skip
+    return out, rows
 
 
 @kernel(nogil=True)

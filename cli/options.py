@@ -218,9 +218,43 @@ belief_options = _compose(
         "scans).",
     ),
     click.option(
+        "--explained-updates",
+        type=click.IntRange(min=1),
+        default=None,
+        metavar="N",
+        help="maprecog rule: the consecutive updates at which the leading map must explain "
+        "the scan (default 2; 4 decided no window on a wrong map with its own map left out "
+        "on the shared data, at about 3 more updates to a decision).",
+    ),
+    click.option(
         "--no-stop",
         is_flag=True,
-        help="Keep updating the belief to the end of the log after deciding.",
+        help="Keep updating the belief to the end of the log after deciding, and report "
+        "every change of the decision.",
+    ),
+    click.option(
+        "--none-prior",
+        type=click.FloatRange(0.0, 1.0, max_open=True),
+        default=None,
+        metavar="P",
+        help="Prior probability that the robot is on none of the maps (default 0.1; 0: the "
+        "paper's closed set). Evidence likelihood only.",
+    ),
+    click.option(
+        "--none-log-pz",
+        type=click.FloatRange(max=0.0),
+        default=None,
+        metavar="LOGP",
+        help='The mean log beam likelihood per beam that "none of the maps" gives a scan '
+        "(default -3.5, calibrated on the shared buildings' 2-D lidar logs).",
+    ),
+    click.option(
+        "--switch-rate",
+        type=click.FloatRange(0.0, 1.0, max_open=True),
+        default=None,
+        metavar="P",
+        help="Probability per update that the robot moves to another map (default 0.001; 0: "
+        "the paper's static belief, and lost filters never re-localise).",
     ),
 )
 
@@ -266,6 +300,10 @@ def build_run_params(
     min_fit,
     no_stop,
     decision_rule="maprecog",
+    explained_updates=None,
+    none_prior=None,
+    none_log_pz=None,
+    switch_rate=None,
 ):
     """RunParams from the defaults, then the params file, then the command line."""
     from maprecog.config import (
@@ -307,8 +345,14 @@ def build_run_params(
         "stop": not no_stop,
         "decision_rule": decision_rule,
     }
-    if min_fit is not None:
-        belief_values["min_fit"] = min_fit
+    optional = {
+        "min_fit": min_fit,
+        "explained_updates": explained_updates,
+        "none_prior": none_prior,
+        "none_log_pz": none_log_pz,
+        "switch_rate": switch_rate,
+    }
+    belief_values.update({k: v for k, v in optional.items() if v is not None})
     belief = BeliefParams(**belief_values)
     return RunParams(amcl=amcl, belief=belief, seed=seed, threads=threads)
 

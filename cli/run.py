@@ -68,7 +68,13 @@ def run(
     from maprecog.io.mapserver import read_maps
     from maprecog.io.registry import open_scans
     from maprecog.recognise import recognise
-    from maprecog.report import dump_json, format_text, result_to_dict, step_to_dict
+    from maprecog.report import (
+        decision_to_dict,
+        dump_json,
+        format_text,
+        result_to_dict,
+        step_to_dict,
+    )
 
     if as_json and jsonl:
         raise DataError("--json and --jsonl exclude each other")
@@ -83,6 +89,9 @@ def run(
 
     def emit_step(record) -> None:
         dump_json({"type": "step", **step_to_dict(record)}, sys.stdout, indent=None)
+        if record.decision is not None:
+            doc = {"type": "decision", **decision_to_dict(record.decision)}
+            dump_json(doc, sys.stdout, indent=None)
 
     with progress_bar(progress and not jsonl, scans) as bar, interrupt_requests() as pressed:
         # With --jsonl every update is printed as it happens, so the final document

@@ -31,8 +31,14 @@ from maprecog.results import MapStep
 # Keeps log(1/||Sigma||) finite when a cloud collapses onto one pose.
 _MIN_NORM = 1e-12
 # Under maprecog's rule, a run decides once the leading map has explained the
-# scan at this many consecutive updates: one lucky fit is not enough.
+# scan at this many consecutive updates (BeliefParams.explained_updates): one
+# lucky fit is not enough.
 EXPLAINED_UPDATES = 2
+# "None of the maps" is decided only once no map has explained the scan at this
+# many consecutive updates: a filter that starts with no pose needs several
+# updates to converge (a median of 9 on the shared buildings), and until then no
+# map explains anything.
+UNEXPLAINED_UPDATES = 10
 
 
 def covariance_norm(cov: np.ndarray, kind: str) -> float:
@@ -90,31 +96,75 @@ def map_step(
 
 
 class MapBelief:
-    """Log-space belief over maps, uniform prior."""
+    """Log-space belief over the hypotheses: the maps, and "none of them" if it has a prior.
 
-    def __init__(self, n_maps: int) -> None:
-        self.log_belief = np.full(n_maps, -math.log(n_maps))
+    ``none_prior``: the prior probability that the robot is on none of the maps
+    (0: the paper's closed set, no such hypothesis); the maps share the rest
+    equally. ``switch_rate``: per update, the probability that the robot moves
+    to a hypothesis drawn from the prior (a sticky hidden Markov model; 0: the
+    paper's static one). It keeps every hypothesis at least
+    ``switch_rate * prior`` before the update, so a map the robot arrives on
+    needs a bounded amount of evidence to take over, however long another led.
+    """
+
+    def __init__(self, n_maps: int, none_prior: float = 0.0, switch_rate: float = 0.0) -> None:
+        self.n_maps = n_maps
+        prior = np.full(n_maps, (1.0 - none_prior) / n_maps)
+        if none_prior > 0.0:
+            prior = np.append(prior, none_prior)
+        self.log_prior = np.log(prior)
+        self.log_belief = self.log_prior.copy()
+        self.switch_rate = switch_rate
+
+    @property
+    def has_none(self) -> bool:
+        return self.log_prior.size > self.n_maps
 
     def update(self, log_likelihoods: np.ndarray) -> np.ndarray:
-        """Multiply by the likelihoods and normalise; return the probabilities."""
-        values = self.log_belief + np.asarray(log_likelihoods, dtype=np.float64)
+        """Predict (switch), multiply by the likelihoods (one per hypothesis) and normalise;
+        return the probabilities."""
+        predicted = self.log_belief
+        if self.switch_rate > 0.0:
+            predicted = np.logaddexp(
+                math.log1p(-self.switch_rate) + predicted,
+                math.log(self.switch_rate) + self.log_prior,
+            )
+        values = predicted + np.asarray(log_likelihoods, dtype=np.float64)
         top = values.max()
         self.log_belief = values - (top + math.log(float(np.exp(values - top).sum())))
         return self.probabilities
 
     @property
     def probabilities(self) -> np.ndarray:
+        """Every hypothesis's probability, the maps first, "none" last if it exists."""
         return np.exp(self.log_belief)
+
+
+NONE = -1  # the hypothesis index of "none of the maps" in decisions
+
+
+def none_log_likelihood(belief: BeliefParams, beams: int) -> float:
+    """log L of "none of the maps" for one update of a scan of ``beams`` beams.
+
+    The scan is taken to come from a place no candidate map shows, where every
+    beam has the beam-model likelihood exp(``none_log_pz``), tempered like the
+    maps' evidence: ``evidence_temperature * beams * none_log_pz``. A map's
+    evidence beats it when the map explains the scan better than that on
+    average over its cloud (docs/method.md, "None of these maps").
+    """
+    return belief.evidence_temperature * beams * belief.none_log_pz
 
 
 class BeliefTracker:
     """The belief over maps and the decision rule, fed one update of every map at a time.
 
-    ``rule`` "maprecog": decide at the first update where the leading map's
-    belief reaches ``threshold`` and that map has explained the scan (its best
-    pose's mean log pz per beam >= ``min_fit``) at ``explained_updates``
-    consecutive updates. "paper": decide when the leading belief reaches the
-    threshold. With ``stop`` the belief freezes once decided, as in the paper.
+    ``rule`` "maprecog": a map is decided at an update where its belief reaches
+    ``threshold`` and it has explained the scan (its best pose's mean log pz
+    per beam >= ``min_fit``) at ``explained_updates`` consecutive updates;
+    "none" is decided where its belief reaches the threshold and no map has
+    explained the scan at ``unexplained_updates`` consecutive updates. "paper": the threshold
+    alone. With ``stop`` the belief freezes at the first decision, as in the
+    paper; without, every change of the decided hypothesis is a new decision.
     """
 
     def __init__(
@@ -125,32 +175,64 @@ class BeliefTracker:
         min_fit: float = -math.inf,
         stop: bool = True,
         explained_updates: int = EXPLAINED_UPDATES,
+        none_prior: float = 0.0,
+        switch_rate: float = 0.0,
+        unexplained_updates: int = UNEXPLAINED_UPDATES,
     ) -> None:
         if rule not in ("maprecog", "paper"):
             raise ValueError(rule)
-        self.belief = MapBelief(n_maps)
+        self.belief = MapBelief(n_maps, none_prior, switch_rate)
         self.threshold = threshold
         self.rule = rule
         self.min_fit = min_fit
         self.stop = stop
         self.explained_updates = explained_updates
+        self.unexplained_updates = unexplained_updates
         self.updates = 0
-        self.decided_at: int | None = None
+        self.decisions: list[tuple[int, int]] = []  # (update, map index or NONE)
         self._leader = -1
         self._explained = 0
+        self._unexplained = 0
 
     @classmethod
-    def for_params(cls, n_maps: int, belief: BeliefParams) -> BeliefTracker:
-        """The tracker of a run with these belief parameters."""
-        return cls(n_maps, belief.threshold, belief.decision_rule, belief.min_fit, belief.stop)
+    def for_params(
+        cls, n_maps: int, belief: BeliefParams, likelihood: str | None = None
+    ) -> BeliefTracker:
+        """The tracker of a run with these belief parameters, scored by ``likelihood``
+        (None: the run's). The open world (a "none of the maps" hypothesis, switching)
+        holds under the evidence likelihood only: the paper's likelihoods have no
+        scale to compare "none" on, and they keep the paper's closed, static belief."""
+        open_world = (likelihood or belief.likelihood) == "evidence"
+        return cls(
+            n_maps, belief.threshold, belief.decision_rule, belief.min_fit, belief.stop,
+            belief.explained_updates,
+            none_prior=belief.none_prior if open_world else 0.0,
+            switch_rate=belief.switch_rate if open_world else 0.0,
+        )  # fmt: skip
+
+    @property
+    def decided_at(self) -> int | None:
+        """The update of the first decision, or None."""
+        return self.decisions[0][0] if self.decisions else None
+
+    @property
+    def decided(self) -> int | None:
+        """The hypothesis decided last (a map index or NONE), or None if none was."""
+        return self.decisions[-1][1] if self.decisions else None
 
     def observe(
-        self, steps: Sequence[MapStep], blind: bool = False, likelihood: str | None = None
+        self,
+        steps: Sequence[MapStep],
+        blind: bool = False,
+        likelihood: str | None = None,
+        none_log_likelihood: float = 0.0,
     ) -> np.ndarray:
-        """Fold in one update of every map; return the probabilities after it.
+        """Fold in one update of every map; return the maps' probabilities after it.
 
         ``likelihood``: the variant to score the steps with (None: each step's
-        own ``log_likelihood``, the run's). A ``blind`` update (the scan had no
+        own ``log_likelihood``, the run's). ``none_log_likelihood``: log L of
+        "none of the maps" for this update (:func:`none_log_likelihood`), used
+        if the tracker has that hypothesis. A ``blind`` update (the scan had no
         valid beam) leaves the belief as it is and explains nothing: no return at
         all is a sensor problem more often than open space.
         """
@@ -165,28 +247,50 @@ class BeliefTracker:
                     [log_likelihood(likelihood, m.f, m.cov_norm, m.log_evidence) for m in steps]
                 )
             fits = np.array([m.fit for m in steps])
-        return self.update(logs, fits)
+        if self.belief.has_none:
+            logs = np.append(logs, 0.0 if blind else none_log_likelihood)
+        return self.update(logs, fits, blind)
 
-    def update(self, log_likelihoods: np.ndarray, fits: np.ndarray) -> np.ndarray:
-        """Fold in every map's log-likelihood and fit of one update; return the probabilities."""
+    def update(
+        self, log_likelihoods: np.ndarray, fits: np.ndarray, blind: bool = False
+    ) -> np.ndarray:
+        """Fold in every hypothesis's log-likelihood and every map's fit of one update;
+        return the maps' probabilities after it."""
         self.updates += 1
-        if self.decided_at is None or not self.stop:
-            probs = self.belief.update(log_likelihoods)
-        else:
-            probs = self.belief.probabilities
+        if not (self.stop and self.decisions):
+            self.belief.update(log_likelihoods)
+        probs = self.belief.probabilities
         best = int(probs.argmax())
-        if fits[best] >= self.min_fit:
+        if best < self.belief.n_maps and fits[best] >= self.min_fit:
             self._explained = self._explained + 1 if best == self._leader else 1
             self._leader = best
         else:
             self._leader, self._explained = -1, 0
-        if self.decided_at is None and probs[best] >= self.threshold and self._decides():
-            self.decided_at = self.updates
-        return probs
+        any_explained = bool(fits.size) and float(fits.max()) >= self.min_fit
+        self._unexplained = 0 if any_explained or blind else self._unexplained + 1
+        if not (self.stop and self.decisions):
+            hypothesis = NONE if best >= self.belief.n_maps else best
+            if (
+                probs[best] >= self.threshold
+                and self._decides(hypothesis)
+                and self.decided != hypothesis
+            ):
+                self.decisions.append((self.updates, hypothesis))
+        return self.probabilities
 
-    def _decides(self) -> bool:
-        return self.rule == "paper" or self._explained >= self.explained_updates
+    def _decides(self, hypothesis: int) -> bool:
+        if self.rule == "paper":
+            return True
+        if hypothesis == NONE:
+            return self._unexplained >= self.unexplained_updates
+        return self._explained >= self.explained_updates
 
     @property
     def probabilities(self) -> np.ndarray:
-        return self.belief.probabilities
+        """The maps' probabilities (summing to 1 minus "none"'s)."""
+        return self.belief.probabilities[: self.belief.n_maps]
+
+    @property
+    def none_probability(self) -> float | None:
+        """The probability of "none of the maps", or None when it is no hypothesis."""
+        return float(self.belief.probabilities[-1]) if self.belief.has_none else None

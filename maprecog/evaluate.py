@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from maprecog.belief import BeliefTracker
+from maprecog.belief import NONE, BeliefTracker, none_log_likelihood
 from maprecog.config import LIKELIHOODS, RunParams
 from maprecog.errors import MaprecogError, ScanLogError
 from maprecog.recognise import recognise
@@ -41,10 +41,14 @@ class VariantRun:
     updates: int
     ranking: list[tuple[str, float]]
     beliefs: np.ndarray  # (updates, maps): the belief after each filter update
+    verdict: str = "undecided"  # "map", "none" or "undecided", as the run's
 
     @property
     def correct(self) -> bool | None:
-        return None if self.truth is None else self.winner == self.truth
+        """Whether the true map ranks first among the maps (None: no known true map)."""
+        if self.truth is None:
+            return None
+        return bool(self.ranking) and self.ranking[0][0] == self.truth
 
     def rank_of(self, name: str) -> int:
         return [m for m, _ in self.ranking].index(name) + 1
@@ -57,9 +61,10 @@ class VariantSummary:
     likelihood: str
     correct: int
     with_truth: int
-    wrong_decisions: int
+    wrong_decisions: int  # decided on a map that is not the log's
     undecided: int
     median_steps: float | None
+    none_decisions: int = 0  # decided that the robot is on none of the maps
 
     @property
     def accuracy(self) -> float | None:
@@ -89,9 +94,10 @@ class Evaluation:
             likelihood=likelihood,
             correct=sum(1 for r in judged if r.correct),
             with_truth=len(judged),
-            wrong_decisions=sum(1 for r in judged if r.decided and not r.correct),
+            wrong_decisions=sum(1 for r in judged if r.verdict == "map" and r.winner != r.truth),
             undecided=sum(1 for r in runs if not r.decided),
             median_steps=float(statistics.median(steps)) if steps else None,
+            none_decisions=sum(1 for r in runs if r.verdict == "none"),
         )
 
     def environments(self) -> list[str]:
@@ -169,17 +175,26 @@ def normalise_overrides(pairs: dict[str, str], logs: Sequence[str], maps: Sequen
 def replay(result: Recognition, likelihood: str, params: RunParams) -> VariantRun:
     """The decision and the belief trace of one likelihood on a finished run's history."""
     names = result.maps
-    tracker = BeliefTracker.for_params(len(names), params.belief)
+    tracker = BeliefTracker.for_params(len(names), params.belief, likelihood)
     trace = np.empty((len(result.history), len(names)))
     for k, record in enumerate(result.history):
         steps = [record.maps[n] for n in names]
-        trace[k] = tracker.observe(steps, record.blind, likelihood)
+        none_log = none_log_likelihood(params.belief, record.beams)
+        trace[k] = tracker.observe(steps, record.blind, likelihood, none_log)
     final = ranking(dict(zip(names, map(float, tracker.probabilities), strict=True)))
+    winner = final[0][0] if result.history else None
+    verdict = "undecided"
+    if tracker.decided is not None:
+        verdict = "none" if tracker.decided == NONE else "map"
+        winner = None if tracker.decided == NONE else names[tracker.decided]
+    elif (tracker.none_probability or 0.0) > final[0][1]:
+        winner = None
     return VariantRun(
         log="",
         truth=None,
         likelihood=likelihood,
-        winner=final[0][0] if result.history else None,
+        winner=winner,
+        verdict=verdict,
         decided=tracker.decided_at is not None,
         steps=tracker.decided_at,
         updates=len(result.history),

@@ -18,15 +18,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from maprecog.amcl import BeamSelection, FilterStep, LaserFrame, MapFilter
-from maprecog.belief import BeliefTracker, map_step
+from maprecog.amcl.recovery import LostWatch
+from maprecog.belief import NONE, BeliefTracker, map_step, none_log_likelihood
 from maprecog.config import AmclParams, RunParams
 from maprecog.errors import MaprecogError, ScanLogError
 from maprecog.gate import OdometryGate
 from maprecog.grid import OccupancyGrid
 from maprecog.io.csvlog import TruncatedRowError
 from maprecog.parallel import MapUpdater
-from maprecog.results import MapStep, Recognition, StepRecord
+from maprecog.results import Decision, MapStep, Recognition, StepRecord
 from maprecog.scans import Scan, ScanGeometry
+
+# With switching on, a filter whose best drawn pose explained none of LOST_UPDATES
+# consecutive scans, past its first LOST_GRACE updates, is lost and re-localises
+# (maprecog.amcl.recovery.LostWatch).
+LOST_UPDATES = 5
+LOST_GRACE = 10
 
 
 def map_seed(seed: int, name: str) -> int:
@@ -82,6 +89,7 @@ class Recogniser:
         self.geometry: ScanGeometry | None = None
         self.beams: BeamSelection | None = None  # the scans' beam selection, from the first
         self.history: list[StepRecord] = []
+        self.decisions: list[Decision] = []
         self.keep_history = keep_history
         self.scans = 0
         self.blind_updates = 0  # updates whose scan had no valid beam (all no-return)
@@ -95,13 +103,23 @@ class Recogniser:
         self.geometry = geometry
         self.amcl = params_for_scans(self.params.amcl, geometry)
         self.beams = BeamSelection.of(geometry, self.amcl)
-        temperature = self.params.belief.evidence_temperature
+        belief = self.params.belief
+        temperature = belief.evidence_temperature
+
+        def watch() -> LostWatch | None:
+            return (
+                LostWatch(belief.min_fit, LOST_UPDATES, LOST_GRACE)
+                if belief.switch_rate > 0
+                else None
+            )
+
         self.filters = self.updater.build(
             lambda grid, name: MapFilter(
-                grid, self.amcl, self.beams.range_max, map_seed(self.params.seed, name), temperature
+                grid, self.amcl, self.beams.range_max, map_seed(self.params.seed, name),
+                temperature, lost_watch=watch(),
             ),
             list(zip(self.grids, self.names, strict=True)),
-        )
+        )  # fmt: skip
 
     def feed(self, scan: Scan) -> StepRecord | None:
         """Process one scan; return the step record if it triggered a filter update."""
@@ -122,7 +140,7 @@ class Recogniser:
         steps, map_steps = self._update_filters(self.gate.last, odom, laser)
         self.gate.passed(odom)
         self._last_steps = steps
-        return self._record(map_steps, scan, index, blind)
+        return self._record(map_steps, scan, index, blind, laser.ranges.size)
 
     def _update_filters(
         self, old: np.ndarray | None, odom: np.ndarray, laser: LaserFrame
@@ -142,16 +160,29 @@ class Recogniser:
         done = self.updater.run(filters, update)
         return [s for s, _ in done], [m for _, m in done]
 
-    def _record(self, map_steps: list[MapStep], scan: Scan, index: int, blind: bool) -> StepRecord:
-        """Fold one update into the belief."""
-        probs = self.tracker.observe(map_steps, blind)
+    def _record(
+        self, map_steps: list[MapStep], scan: Scan, index: int, blind: bool, beams: int
+    ) -> StepRecord:
+        """Fold one update into the belief; note a new decision."""
+        tracker = self.tracker
+        known = len(tracker.decisions)
+        none_log = none_log_likelihood(self.params.belief, beams)
+        probs = tracker.observe(map_steps, blind, None, none_log)
+        decision = None
+        for step, hypothesis in tracker.decisions[known:]:
+            name = None if hypothesis == NONE else self.names[hypothesis]
+            decision = Decision(step=step, scan_index=index, map=name)
+            self.decisions.append(decision)
         record = StepRecord(
-            step=self.tracker.updates,
+            step=tracker.updates,
             stamp=float(scan.stamp),
             scan_index=index,
             beliefs=dict(zip(self.names, probs.tolist(), strict=True)),
             maps=dict(zip(self.names, map_steps, strict=True)),
             blind=blind,
+            none=tracker.none_probability,
+            beams=beams,
+            decision=decision,
         )
         if self.keep_history:
             self.history.append(record)
@@ -194,14 +225,24 @@ class Recogniser:
     def result(self, interrupted: bool = False, warnings: list[str] | None = None) -> Recognition:
         probs = self.tracker.probabilities
         beliefs = {n: float(p) for n, p in zip(self.names, probs, strict=True)}
+        none_belief = self.tracker.none_probability
         winner = None
         pose = None
+        closest = None
         if self.updates:
             best = int(np.argmax(probs))
-            winner = self.names[best]
             if self._last_steps is not None:
-                step = self._last_steps[best]
-                pose = self.grids[best].pose_in_world(step.pose, step.covariance)
+                closest = (self.names[best], float(self._last_steps[best].fit))
+            # The winner is the map the last decision named (None: none of them);
+            # undecided, the leading map, unless "none of the maps" leads.
+            if self.decisions:
+                winner = self.decisions[-1].map
+            elif none_belief is None or none_belief <= probs[best]:
+                winner = self.names[best]
+            if winner is not None and self._last_steps is not None:
+                i = self.names.index(winner)
+                step = self._last_steps[i]
+                pose = self.grids[i].pose_in_world(step.pose, step.covariance)
         return Recognition(
             maps=list(self.names),
             beliefs=beliefs,
@@ -215,6 +256,9 @@ class Recogniser:
             history=self.history,
             interrupted=interrupted,
             warnings=list(warnings or []),
+            decisions=list(self.decisions),
+            none_belief=none_belief,
+            closest=closest,
         )
 
 

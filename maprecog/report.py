@@ -12,9 +12,9 @@ import math
 import statistics
 from typing import IO
 
-from maprecog.results import Recognition, StepRecord
+from maprecog.results import Decision, Recognition, StepRecord
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 
 def _clean(value):
@@ -35,7 +35,9 @@ def step_to_dict(record: StepRecord) -> dict:
         "stamp": record.stamp,
         "scan": record.scan_index,
         "blind": record.blind,
+        "beams": record.beams,
         "beliefs": dict(record.beliefs),
+        "none": record.none,
         "maps": {
             name: {
                 "f": m.f,
@@ -51,12 +53,28 @@ def step_to_dict(record: StepRecord) -> dict:
     }
 
 
+def decision_to_dict(decision: Decision) -> dict:
+    """One decision: the update and scan index where it was made, and what it says."""
+    return {
+        "step": decision.step,
+        "scan": decision.scan_index,
+        "verdict": decision.verdict,
+        "map": decision.map,
+    }
+
+
 def result_to_dict(result: Recognition, include_history: bool = True) -> dict:
     """The whole run as one JSON-ready document."""
     belief = result.params.belief
     doc = {
         "schema": SCHEMA_VERSION,
         "winner": result.winner,
+        "verdict": result.verdict,
+        "decisions": [decision_to_dict(d) for d in result.decisions],
+        "none": result.none_belief,
+        "closest": None
+        if result.closest is None
+        else {"map": result.closest[0], "fit": result.closest[1]},
         "decided": result.decided,
         "steps": result.steps,
         "updates": result.updates,
@@ -73,6 +91,7 @@ def result_to_dict(result: Recognition, include_history: bool = True) -> dict:
         ],
         "pose": result.pose,
         "params": dataclasses.asdict(result.params.amcl),
+        "belief": dataclasses.asdict(belief),
     }
     if include_history:
         doc["history"] = [step_to_dict(r) for r in result.history]
@@ -93,8 +112,21 @@ def format_text(result: Recognition) -> str:
     lines.append(f"{'rank':>4}  {'map':<{width}}  belief")
     for rank, (name, b) in enumerate(result.ranking, start=1):
         lines.append(f"{rank:>4}  {name:<{width}}  {b:.4f}")
-    if result.decided:
-        verdict = f"decided on {result.winner} after {result.steps} filter updates"
+    if result.none_belief is not None:
+        lines.append(f"{'':>4}  {'(none)':<{width}}  {result.none_belief:.4f}")
+    if len(result.decisions) > 1:
+        lines.append("")
+        for d in result.decisions:
+            said = d.map if d.map is not None else "none of the maps"
+            lines.append(f"update {d.step} (scan {d.scan_index}): {said}")
+    last = result.decisions[-1] if result.decisions else None
+    if last is not None and last.map is None:
+        verdict = f"decided: none of the maps, after {last.step} filter updates"
+        if result.closest is not None:
+            name, fit = result.closest
+            verdict += f" (closest: {name}, fit {fit:.2f})"
+    elif last is not None:
+        verdict = f"decided on {last.map} after {last.step} filter updates"
     elif result.interrupted:
         plural = "" if result.updates == 1 else "s"
         verdict = f"undecided when stopped, after {result.updates} filter update{plural}"
@@ -154,6 +186,7 @@ def evaluation_to_dict(evaluation) -> dict:
             "correct": s.correct,
             "logs_with_truth": s.with_truth,
             "wrong_decisions": s.wrong_decisions,
+            "none_decisions": s.none_decisions,
             "undecided": s.undecided,
             "median_steps": s.median_steps,
         }
@@ -173,6 +206,7 @@ def evaluation_to_dict(evaluation) -> dict:
                 "truth": r.truth,
                 "likelihood": r.likelihood,
                 "winner": r.winner,
+                "verdict": r.verdict,
                 "decided": r.decided,
                 "steps": r.steps,
                 "updates": r.updates,
@@ -233,13 +267,22 @@ def format_evaluation(evaluation) -> str:
         label = "steps (decided right/logs)" if several else "steps"
         lines += _grid([""] + envs, [[label] + cells])
         lines.append("")
-    header = ["likelihood", "top-1 accuracy", "median steps", "wrong decisions", "undecided"]
+    header = [
+        "likelihood",
+        "top-1 accuracy",
+        "median steps",
+        "wrong decisions",
+        "none",
+        "undecided",
+    ]
     rows = []
     for lik in evaluation.variants:
         s = evaluation.summary(lik)
         acc = "-" if s.accuracy is None else f"{s.correct}/{s.with_truth} ({100 * s.accuracy:.0f}%)"
         med = "-" if s.median_steps is None else _fmt_rank(s.median_steps)
-        rows.append([lik, acc, med, str(s.wrong_decisions), str(s.undecided)])
+        rows.append(
+            [lik, acc, med, str(s.wrong_decisions), str(s.none_decisions), str(s.undecided)]
+        )
     lines += _grid(header, rows)
     unknown = len({r.log for r in evaluation.runs if r.truth is None})
     if unknown:

@@ -21,6 +21,19 @@ class MapStep:
 
 
 @dataclass(frozen=True)
+class Decision:
+    """The run decided: on ``map``, or on none of the maps (``map`` None)."""
+
+    step: int  # the filter update
+    scan_index: int  # 0-based index of its scan in the log
+    map: str | None
+
+    @property
+    def verdict(self) -> str:
+        return "none" if self.map is None else "map"
+
+
+@dataclass(frozen=True)
 class StepRecord:
     """One filter update of all maps, and the belief after it."""
 
@@ -30,6 +43,9 @@ class StepRecord:
     beliefs: dict[str, float]
     maps: dict[str, MapStep]
     blind: bool = False  # the scan had no valid beam, so the belief was left as it was
+    none: float | None = None  # belief of "none of the maps" (None: not a hypothesis)
+    beams: int = 0  # beams of the scan the evidence scored
+    decision: Decision | None = None  # the decision this update made, if it made one
 
 
 @dataclass
@@ -48,6 +64,14 @@ class Recognition:
     history: list[StepRecord] = field(default_factory=list)
     interrupted: bool = False
     warnings: list[str] = field(default_factory=list)
+    decisions: list[Decision] = field(default_factory=list)  # in order; the last stands
+    none_belief: float | None = None  # "none of the maps" (None: not a hypothesis)
+    closest: tuple[str, float] | None = None  # the leading map and its last fit
+
+    @property
+    def verdict(self) -> str:
+        """ "map" or "none" (the last decision), or "undecided"."""
+        return self.decisions[-1].verdict if self.decisions else "undecided"
 
     @property
     def ranking(self) -> list[tuple[str, float]]:

@@ -1,11 +1,12 @@
 """Write maprecog/kernel_signatures.py: the kernel signatures a run of each laser model compiles.
 
-Each laser model is run on the bundled study log (``maprecog.recognise`` with
-the default parameters, on one thread) in a fresh interpreter with an empty numba cache; the
-kernels compiled are timed (a kernel's helpers included) and listed in the order
-a cold start compiles them: the first one compiled (the cache probe), then the
-longest first. The recording run empties ``maprecog.precompile.SIGNATURES``, so it compiles
-in the order it calls the kernels, whatever the table being rewritten says.
+Each laser model is run on the whole bundled study log (``maprecog.recognise`` with
+the default parameters, no stop at the decision so that lost filters search, on one
+thread) in a fresh interpreter with an empty numba cache; the kernels compiled are
+timed (a kernel's helpers included) and listed in the order a cold start compiles
+them: the first one compiled (the cache probe), then the longest first. The recording
+run empties ``maprecog.precompile.SIGNATURES``, so it compiles in the order it calls
+the kernels, whatever the table being rewritten says.
 ``tests/test_precompile.py`` checks that the file still matches what a run compiles.
 
     python scripts/kernel_signatures.py
@@ -63,12 +64,15 @@ class Recorder(event.Listener):
 event.register("numba:compile", Recorder())
 import maprecog.precompile
 maprecog.precompile.SIGNATURES = ()  # compile in call order, not in the current table's
-from maprecog.config import AmclParams, RunParams
+from maprecog.config import AmclParams, BeliefParams, RunParams
 from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans
 from maprecog.recognise import recognise
-# One thread: no helper process would compile what this one should record.
-params = RunParams(amcl=AmclParams(laser_model_type=sys.argv[1]), threads=1)
+# One thread: no helper process would compile what this one should record. The whole
+# log (no stop at the decision), so the other maps' filters get lost and search.
+params = RunParams(
+    amcl=AmclParams(laser_model_type=sys.argv[1]), belief=BeliefParams(stop=False), threads=1
+)
 recognise(read_maps(["maps/"]), open_scans("scans/study.csv"), params)
 print(json.dumps(compiled), file=sys.stderr)
 """

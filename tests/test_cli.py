@@ -65,9 +65,15 @@ def test_jsonl_streams_one_line_per_update_then_the_result():
     result = _run("run", "--maps", MAPS, "--scans", STUDY, "--jsonl")
     assert result.exit_code == 0
     records = [json.loads(line) for line in result.output.splitlines()]
-    assert all(r["type"] == "step" for r in records[:-1])
+    steps = [r for r in records if r["type"] == "step"]
+    decisions = [(i, r) for i, r in enumerate(records) if r["type"] == "decision"]
     assert records[-1]["type"] == "result"
-    assert len(records) - 1 == records[-1]["updates"]
+    assert len(steps) == records[-1]["updates"]
+    assert len(steps) + len(decisions) == len(records) - 1
+    # The run stops at its decision: one decision line, right after the step that made it.
+    [(at, decision)] = decisions
+    assert records[at - 1]["step"] == decision["step"] == records[-1]["steps"]
+    assert records[-1]["decisions"] == [{k: v for k, v in decision.items() if k != "type"}]
 
 
 @pytest.mark.parametrize(

@@ -96,7 +96,11 @@ def test_fast_campus_window_is_localised_and_ranks_its_map_first(radish):
     maps = [radish / name / "map.yaml" for name in ("freiburg-campus", "freiburg-079")]
     window = radish / "freiburg-campus" / "segments" / "freiburg-campus" / "2.csv"
     scans = list(open_scans(window))
-    result = recognise(read_maps(maps), scans, RunParams(belief=BeliefParams(stop=False)))
+    # The closed set: the campus map explains its outdoor scans worse (about -5.5 nats
+    # per beam, tempered) than "none of the maps" is set to (-3.5), so with a none
+    # prior the run says none; the filter itself must still find the robot.
+    closed = BeliefParams(stop=False, none_prior=0.0)
+    result = recognise(read_maps(maps), scans, RunParams(belief=closed))
     assert result.winner == "freiburg-campus"
     assert _position_error(result, scans) < 1.0
 

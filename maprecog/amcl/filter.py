@@ -18,7 +18,7 @@ from maprecog.amcl.laser import LaserFrame
 from maprecog.amcl.map_evidence import MapEvidenceEstimator
 from maprecog.amcl.motion_models import OdometryStep, make_motion_model
 from maprecog.amcl.particles import ParticleSet
-from maprecog.amcl.recovery import Recovery
+from maprecog.amcl.recovery import LostWatch, Recovery
 from maprecog.amcl.resampler import KLDResampler
 from maprecog.amcl.sensor_models import BeamModel, RayCaster, make_sensor_model
 from maprecog.amcl.statistics import CloudStatistics, CloudSummary
@@ -44,6 +44,14 @@ class FilterStep:
 # The share of a seeded cloud drawn uniformly over the free space, so a search
 # that missed the pose cannot lock the filter out of it.
 SEEDED_UNIFORM_SHARE = 0.2
+# The particle budget of a lost filter: it is started afresh around a global
+# search's poses, so it needs particles around them, not over the whole map.
+LOST_PARTICLES = 20000
+# A filter is lost when the best pose a global search finds on the map explains
+# the scan better than its best particle by more than this, in mean log pz per
+# beam under the beam model (the map evidence's fit).
+LOST_MARGIN = 0.5  # nats per beam
+LOST_CHECK_PARTICLES = 500  # the cloud's particles the check scores (drawn by weight)
 
 
 class MapFilter:
@@ -66,8 +74,10 @@ class MapFilter:
         seed: int,
         evidence_temperature: float = 0.1,
         chunks: ChunkPool | None = None,
+        lost_watch: LostWatch | None = None,
     ) -> None:
-        """``chunks``: a thread pool to split the big loops over (None: this thread only)."""
+        """``chunks``: a thread pool to split the big loops over (None: this thread only).
+        ``lost_watch``: re-localise when lost (None: never, the paper's filter)."""
         if not grid.free_mask.any():
             raise MapError("the map has no free cell to place particles on", path=grid.source)
         self.grid = grid
@@ -84,6 +94,11 @@ class MapFilter:
         )
         self.evidence = MapEvidenceEstimator(caster, evidence_temperature)
         self.recovery = Recovery(params.recovery_alpha_slow, params.recovery_alpha_fast)
+        self.lost_watch = lost_watch
+        # After a lost filter's restart, the cloud is resampled by likelihood alone
+        # (see check_lost); its evidence keeps the importance weights.
+        self._track_from_proposal = False
+        self.searches = 0  # re-localisations of a lost filter
         self.resampler = KLDResampler(grid, params, self.capacity)
         self.statistics = CloudStatistics(grid, self.capacity)
         self.state = np.array([np.uint64(seed)], dtype=np.uint64)
@@ -100,6 +115,13 @@ class MapFilter:
             )
 
     @property
+    def particle_limit(self) -> int:
+        """The most particles the cloud may hold now: the budget, or a lost filter's."""
+        if self.lost_watch is not None and self.lost_watch.lost:
+            return min(self.capacity, max(LOST_PARTICLES, self.params.min_particles))
+        return self.capacity
+
+    @property
     def n(self) -> int:
         """Particles in the cloud."""
         return self.particles.n
@@ -113,8 +135,13 @@ class MapFilter:
     ) -> FilterStep:
         """Motion (unless first), sensor, reweight, map evidence, resample (per interval)."""
         started = time.perf_counter()
+        watch = self.lost_watch
         if self.updates == 0 and self.search is not None:
             self.relocalise(laser.valid_x, laser.valid_y)
+        elif watch is not None and watch.due and laser.valid_x.size:
+            self.move(odom_old, odom_new)
+            odom_old = None  # moved already
+            self.check_lost(laser)
         n = self.n
         filter_evidence = self.move_and_score(odom_old, odom_new, laser)
         evidence = self.evidence.estimate(
@@ -126,6 +153,10 @@ class MapFilter:
             self.chunks,
         )
         self.recovery.observe(filter_evidence, n)
+        if self._track_from_proposal:
+            self._weigh_by_likelihood()
+        if watch is not None and laser.valid_x.size:
+            watch.observe(evidence.fit)
         summary = self.resample_and_summarise()
         self.update_seconds = time.perf_counter() - started
         return FilterStep(
@@ -152,15 +183,84 @@ class MapFilter:
             self.search = GlobalSearch(self.grid, self.params)
         found = self.search.hypotheses(x, y, self.params.search_hypotheses, self.chunks)
         hypotheses = np.array([[h.x, h.y, h.yaw] for h in found], dtype=np.float64)
-        if self.particles.size < self.capacity:
-            self.particles = ParticleSet(self.capacity)
+        self._start_seeded(hypotheses.reshape(-1, 3), self.search.spread(found))
+        return found
+
+    def _start_seeded(self, hypotheses: np.ndarray, spread: tuple[float, float]) -> None:
+        count = self.particle_limit
+        if self.particles.size < count:
+            self.particles = ParticleSet(count)
         self.particles.start_seeded(
             self.resampler.free_cells, self.statistics.free, self.grid.resolution,
-            hypotheses.reshape(-1, 3), self.search.spread(found), SEEDED_UNIFORM_SHARE,
-            self.capacity, self.state,
+            hypotheses, spread, SEEDED_UNIFORM_SHARE, count, self.state,
         )  # fmt: skip
         self.recovery.reset()
-        return found
+
+    def check_lost(self, laser: LaserFrame) -> bool:
+        """Whether the filter has lost the robot, by a global search of the scan; if it
+        has, start it afresh around the search's poses.
+
+        Each of the search's hypotheses is refined on a small grid of poses around
+        it (:meth:`GlobalSearch.around`) under the beam model, which is sharper
+        than the search's values. The filter is lost when the best refined pose fits
+        the scan better, by more than LOST_MARGIN per beam, than the best of
+        LOST_CHECK_PARTICLES particles drawn from the cloud. The new cloud (the
+        lost budget's particles) is drawn around the refined poses, half a search
+        cell and one heading step wide, plus the uniform share, weighted against
+        the uniform prior as at a search start.
+        """
+        if self.search is None:
+            self.search = GlobalSearch(self.grid, self.params)
+        found = self.search.hypotheses(
+            laser.valid_x, laser.valid_y, self.params.search_hypotheses, self.chunks
+        )
+        lost = False
+        if found:
+            hypotheses = np.array([[h.x, h.y, h.yaw] for h in found], dtype=np.float64)
+            candidates = self.search.around(hypotheses, self.search.resolution, found[0].yaw_step)
+            fits = self._fits(laser, candidates).reshape(len(found), -1)
+            sample = self.particles.sample(LOST_CHECK_PARTICLES, self.state)
+            lost = float(fits.max()) > float(self._fits(laser, sample).max()) + LOST_MARGIN
+        self.lost_watch.checked(lost)
+        if lost:
+            best = candidates.reshape(len(found), -1, 3)[np.arange(len(found)), fits.argmax(axis=1)]
+            self._start_seeded(best, (0.5 * self.search.resolution, found[0].yaw_step))
+            self._track_from_proposal = True
+            self.searches += 1
+        return lost
+
+    def _weigh_by_likelihood(self) -> None:
+        """Weights proportional to the sensor model's likelihood alone, as if the cloud
+        had been drawn from the prior: the restart trusts the search's poses.
+
+        The importance weights U / q make the seeded cloud stand for the uniform
+        prior, which the map evidence needs; for tracking they would hand the
+        posterior back to the uniform share, since the likelihood field differs
+        by a factor of about 60 at most between a perfect and a useless pose.
+        """
+        self._track_from_proposal = False
+        cloud = self.particles
+        n = cloud.n
+        loglik = cloud.loglik[:n]
+        weights = np.exp(loglik - loglik.max())
+        cloud.w[:n] = weights / weights.sum()
+
+    def _fits(self, laser: LaserFrame, poses: np.ndarray) -> np.ndarray:
+        """The fit (mean log pz per beam, beam model) of each of the (N, 3) poses, as the
+        map evidence scores its draws."""
+        n = poses.shape[0]
+        loglik = np.empty(n)
+        x, y, t = (np.ascontiguousarray(poses[:, k]) for k in range(3))
+        self.evidence.caster.score(laser, x, y, t, n, loglik, True)
+        return loglik / laser.ranges.size
+
+    def move(self, odom_old: np.ndarray | None, odom_new: np.ndarray) -> None:
+        """The motion model alone over the whole cloud (nothing if ``odom_old`` is None)."""
+        if odom_old is None:
+            return
+        cloud = self.particles
+        step, self.state = OdometryStep.start(self.motion, odom_old, odom_new, cloud.n, self.state)
+        run_in_chunks(self.chunks, cloud.n, lambda a, b: step.apply(cloud, a, b))
 
     def move_and_score(
         self, odom_old: np.ndarray | None, odom_new: np.ndarray, laser: LaserFrame
@@ -178,9 +278,10 @@ class MapFilter:
         """Count the update; resample (every ``resample_interval`` updates, or when the
         cloud exceeds the capacity), with recovery's random share; summarise the cloud."""
         self.updates += 1
-        if self.updates % self.params.resample_interval == 0 or self.n > self.capacity:
+        limit = self.particle_limit
+        if self.updates % self.params.resample_interval == 0 or self.n > limit:
             random_prob = self.recovery.random_probability
-            self.resampler.resample(self.particles, random_prob, self.state)
+            self.resampler.resample(self.particles, random_prob, self.state, limit)
             self.sensor.fit_cloud(self.capacity)
             if random_prob > 0.0:
                 self.recovery.reset()

@@ -76,16 +76,37 @@ class GlobalSearch:
         yaw_step = found[0].yaw_step if found else 2.0 * math.pi
         return self.resolution, 2.0 * yaw_step
 
-    def offsets(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-        """Endpoint cell offsets (n_rot, beams) of endpoints (x, y) (m, base frame) at every
-        heading, and n_rot."""
+    @staticmethod
+    def around(hypotheses: np.ndarray, step_xy: float, step_yaw: float) -> np.ndarray:
+        """(N, 3) poses on a small grid around each hypothesis: +-``step_xy`` and
+        +-``step_yaw`` in halves (5 x 5 x 5 poses), so that a model sharper than the
+        search's values finds the pose the search's grid rounded."""
+        dxy = np.linspace(-step_xy, step_xy, 5)
+        dyaw = np.linspace(-step_yaw, step_yaw, 5)
+        gx, gy, gt = np.meshgrid(dxy, dxy, dyaw, indexing="ij")
+        offsets = np.column_stack((gx.ravel(), gy.ravel(), gt.ravel()))
+        poses = (hypotheses[:, None, :] + offsets[None, :, :]).reshape(-1, 3)
+        poses[:, 2] = np.remainder(poses[:, 2] + np.pi, 2.0 * np.pi) - np.pi
+        return poses
+
+    @staticmethod
+    def endpoints(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The endpoints (m, base frame) the search uses: those within SEARCH_REACH, or
+        the SEARCH_MIN_BEAMS nearest if fewer are."""
+        x, y = np.asarray(x, float), np.asarray(y, float)
         reach = np.hypot(x, y)
         limit = SEARCH_REACH
         if np.count_nonzero(reach <= limit) < min(SEARCH_MIN_BEAMS, reach.size):
             limit = float(np.sort(reach)[min(SEARCH_MIN_BEAMS, reach.size) - 1])
         keep = reach <= limit
-        x, y = x[keep], y[keep]
-        longest = float(reach[keep].max()) if keep.any() else self.resolution
+        return np.ascontiguousarray(x[keep]), np.ascontiguousarray(y[keep])
+
+    def offsets(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """Endpoint cell offsets (n_rot, beams) of endpoints (x, y) (m, base frame) at every
+        heading, and n_rot."""
+        x, y = self.endpoints(x, y)
+        reach = np.hypot(x, y)
+        longest = float(reach.max()) if reach.size else self.resolution
         n_rot = max(8, math.ceil(2.0 * math.pi * max(longest, self.resolution) / self.resolution))
         theta = np.arange(n_rot) * (2.0 * math.pi / n_rot)
         c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
@@ -140,4 +161,3 @@ class GlobalSearch:
             )
             for score, cx, cy, rot in found[:kept].tolist()
         ]
-

@@ -85,6 +85,14 @@ class ParticleSet:
         self.w[:count] = 1.0 / count
         return old
 
+    def sample(self, count: int, state) -> np.ndarray:
+        """(min(count, n), 3) poses drawn systematically by weight (all of them if n <= count)."""
+        n = self.n
+        if n <= count:
+            return self.poses()
+        index = resample.systematic_indices(self.w, n, count, state)
+        return np.column_stack((self.x[index], self.y[index], self.t[index]))
+
     def poses(self) -> np.ndarray:
         """A copy of the cloud as (N, 3) x, y, yaw."""
         n = self.n

@@ -54,3 +54,45 @@ def _moving_average(log_average: float | None, log_value: float, alpha: float) -
     b = math.log(alpha) + log_value
     top = max(a, b)
     return top + math.log(math.exp(a - top) + math.exp(b - top))
+
+
+class LostWatch:
+    """When to check whether a filter has lost the robot, and whether it has.
+
+    A check is due once, past the filter's first ``grace`` updates, its best
+    drawn pose has not explained the scan (mean log pz per beam below
+    ``min_fit``) at ``after`` consecutive updates. The filter then compares its
+    cloud with a global search of the scan (:meth:`MapFilter.check_lost`) and
+    says here what it found; a lost filter runs on a small budget until a scan
+    is explained again (docs/method.md, "Following the robot"). The grace lets a
+    filter that starts with no pose converge first. The watch reads the
+    filter's own fits only, so a map's filter runs the same whichever other
+    maps are loaded.
+    """
+
+    def __init__(self, min_fit: float, after: int, grace: int) -> None:
+        self.min_fit = min_fit
+        self.after = after
+        self.grace = grace
+        self.updates = 0
+        self.misses = 0  # consecutive updates not explained, past the grace, since a check
+        self.lost = False
+
+    def observe(self, fit: float) -> None:
+        """Fold in one update's fit."""
+        self.updates += 1
+        if fit >= self.min_fit:
+            self.misses = 0
+            self.lost = False
+        elif self.updates > self.grace:
+            self.misses += 1
+
+    @property
+    def due(self) -> bool:
+        """True when the filter should check, at its next update, whether it is lost."""
+        return self.misses >= self.after
+
+    def checked(self, lost: bool) -> None:
+        """The filter checked: it is ``lost`` or not; count its misses again from here."""
+        self.misses = 0
+        self.lost = lost

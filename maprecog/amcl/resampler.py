@@ -62,8 +62,14 @@ class KLDResampler:
         self.touched_bins = np.empty(capacity, dtype=np.int64)
         self.keys = np.empty(next_power_of_two(2 * capacity + 1), dtype=np.int64)
 
-    def resample(self, cloud: ParticleSet, random_prob: float, state: np.ndarray) -> int:
-        """Replace ``cloud`` by its resampled set (equal weights); return its size."""
+    def resample(
+        self, cloud: ParticleSet, random_prob: float, state: np.ndarray, limit: int | None = None
+    ) -> int:
+        """Replace ``cloud`` by its resampled set (equal weights); return its size.
+
+        ``limit``: the KLD bound's most particles, at most the capacity (None: the capacity).
+        """
+        most = self.capacity if limit is None else min(limit, self.capacity)
         p = self.params
         count = resample.kld_resample(
             (cloud.x, cloud.y, cloud.t, cloud.c, cloud.s),
@@ -72,7 +78,7 @@ class KLDResampler:
             self._out,
             (self.sources, self.bit_reversal),
             (self.keys, self.occupied_bins, self.bins_x, self.bins_y, self.touched_bins),
-            (p.min_particles, self.capacity, p.pf_err, p.kld_z),
+            (min(p.min_particles, most), most, p.pf_err, p.kld_z),
             (random_prob, self.free_cells, self.width, self.resolution),
             state,
         )

@@ -30,7 +30,7 @@ import tempfile
 from pathlib import Path
 
 from maprecog.belief import NONE, BeliefTracker, none_log_likelihood
-from maprecog.config import AmclParams, BeliefParams, RunParams
+from maprecog.config import BeliefParams, RunParams
 from maprecog.io.mapserver import read_maps
 from maprecog.io.registry import open_scans
 from maprecog.recognise import recognise
@@ -128,10 +128,9 @@ def replay(steps: list[dict], names: list[str], belief: BeliefParams) -> list[tu
             for m in maps
         ]  # fmt: skip
         known = len(tracker.decisions)
-        # A stream without "beams" is taken to have used max_beams (every shared log
-        # has more beams than that).
-        beams = record.get("beams", AmclParams().max_beams)
-        none_log = none_log_likelihood(belief, beams)
+        none_log = 0.0
+        if tracker.none_probability is not None:
+            none_log = none_log_likelihood(belief, record["continuity"], record["beams"])
         tracker.observe(observed, record["blind"], None, none_log)
         for update, hypothesis in tracker.decisions[known:]:
             said = "none" if hypothesis == NONE else names[hypothesis]
@@ -212,8 +211,9 @@ def drive_report(case: Case, steps: list[dict], belief: BeliefParams) -> list[tu
 
 
 def check_against_runs(selected: list[Case], seed: int, belief: BeliefParams, count: int) -> None:
-    """Run ``count`` open-set cases with ``maprecog run`` and compare with the replay."""
-    for case in [c for c in selected if c.kind == "building"][:count]:
+    """Run the open set of window 0 of ``count`` buildings with ``maprecog run`` and compare
+    its decisions with the replay's."""
+    for case in [c for c in selected if c.kind == "building" and c.log.stem == "0"][:count]:
         steps = stream(case, seed, CACHE)
         names = [n for n in sorted(steps[0]["maps"]) if n != case.truth]
         maps = [RADISH / n / "map.yaml" for n in names]
@@ -245,13 +245,17 @@ def main() -> None:
     args = parser.parse_args()
     CACHE = args.cache
     CACHE.mkdir(parents=True, exist_ok=True)
-    changes = {k: float(v) for k, v in (item.split("=", 1) for item in args.belief)}
+    changes = {
+        k: int(v) if v.lstrip("-").isdigit() else float(v)
+        for k, v in (item.split("=", 1) for item in args.belief)
+    }
     belief = dataclasses.replace(BeliefParams(), **changes)
     print(f"belief: {belief}")
     all_cases = cases(CACHE)
     for seed in args.seeds:
-        closed = {"building": [], "room": [], "bundled": []}
-        first = {"building": [], "room": [], "bundled": []}  # own map ranked first at the end
+        groups = ("building", "room intel", "room freiburg-079", "bundled")
+        closed = {g: [] for g in groups}
+        first = {g: [] for g in groups}  # own map ranked first at the end
         opened = {"building": [], "room": []}
         for case in all_cases:
             if case.kind == "drive":
@@ -264,8 +268,9 @@ def main() -> None:
             if not steps:
                 continue
             names = sorted(steps[0]["maps"])
-            closed[case.kind].append(outcome(replay(steps, names, belief), case.truth))
-            first[case.kind].append(replay.leader == case.truth)
+            group = f"room {case.log.parts[-5]}" if case.kind == "room" else case.kind
+            closed[group].append(outcome(replay(steps, names, belief), case.truth))
+            first[group].append(replay.leader == case.truth)
             if args.closed_only or case.kind == "bundled":
                 continue
             if case.kind == "building" and window not in ("0", "1"):

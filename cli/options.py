@@ -223,8 +223,7 @@ belief_options = _compose(
         default=None,
         metavar="N",
         help="maprecog rule: the consecutive updates at which the leading map must explain "
-        "the scan (default 2; 4 decided no window on a wrong map with its own map left out "
-        "on the shared data, at about 3 more updates to a decision).",
+        "the scan (default 2); more decides later.",
     ),
     click.option(
         "--no-stop",
@@ -241,12 +240,13 @@ belief_options = _compose(
         "paper's closed set). Evidence likelihood only.",
     ),
     click.option(
-        "--none-log-pz",
+        "--none-penalty",
         type=click.FloatRange(max=0.0),
         default=None,
         metavar="LOGP",
-        help='The mean log beam likelihood per beam that "none of the maps" gives a scan '
-        "(default -3.5, calibrated on the shared buildings' 2-D lidar logs).",
+        help='Log-likelihood per beam that "none of the maps" pays for a place no map '
+        "shows (default -1.9, calibrated on the shared 2-D lidar logs): higher says none "
+        "sooner.",
     ),
     click.option(
         "--switch-rate",
@@ -302,7 +302,7 @@ def build_run_params(
     decision_rule="maprecog",
     explained_updates=None,
     none_prior=None,
-    none_log_pz=None,
+    none_penalty=None,
     switch_rate=None,
 ):
     """RunParams from the defaults, then the params file, then the command line."""
@@ -349,7 +349,7 @@ def build_run_params(
         "min_fit": min_fit,
         "explained_updates": explained_updates,
         "none_prior": none_prior,
-        "none_log_pz": none_log_pz,
+        "none_penalty": none_penalty,
         "switch_rate": switch_rate,
     }
     belief_values.update({k: v for k, v in optional.items() if v is not None})

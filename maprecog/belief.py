@@ -143,16 +143,49 @@ class MapBelief:
 NONE = -1  # the hypothesis index of "none of the maps" in decisions
 
 
-def none_log_likelihood(belief: BeliefParams, beams: int) -> float:
-    """log L of "none of the maps" for one update of a scan of ``beams`` beams.
+# The observation model of "none of the maps": each valid beam's range is predicted
+# from the previous valid beam's (walls run on), within CONTINUITY_SD of it (a share
+# of that range, at least 1 m's worth), with weight CONTINUITY_WEIGHT, else uniform
+# over the range.
+CONTINUITY_SD = 0.05
+CONTINUITY_WEIGHT = 0.8
 
-    The scan is taken to come from a place no candidate map shows, where every
-    beam has the beam-model likelihood exp(``none_log_pz``), tempered like the
-    maps' evidence: ``evidence_temperature * beams * none_log_pz``. A map's
-    evidence beats it when the map explains the scan better than that on
-    average over its cloud (docs/method.md, "None of these maps").
+
+def continuity_log_likelihood(
+    ranges: np.ndarray, range_max: float, z_max: float, z_rand: float
+) -> float:
+    """log p(scan | a place no map shows): the selected ranges (a no-return as
+    ``range_max`` or more) scored beam by beam from their neighbours.
+
+    The first valid beam is uniform over [0, range_max]; each further one is
+    CONTINUITY_WEIGHT N(previous, CONTINUITY_SD * max(previous, 1)) + the rest
+    uniform; a no-return has the beam model's z_max + z_rand / range_max.
     """
-    return belief.evidence_temperature * beams * belief.none_log_pz
+    r = np.asarray(ranges, dtype=np.float64)
+    valid = r < range_max
+    total = np.count_nonzero(~valid) * math.log(z_max + z_rand / range_max)
+    r = r[valid]
+    if r.size == 0:
+        return float(total)
+    total -= math.log(range_max)
+    previous, current = r[:-1], r[1:]
+    sd = CONTINUITY_SD * np.maximum(previous, 1.0)
+    near = np.exp(-0.5 * ((current - previous) / sd) ** 2) / (math.sqrt(2.0 * math.pi) * sd)
+    density = CONTINUITY_WEIGHT * near + (1.0 - CONTINUITY_WEIGHT) / range_max
+    return float(total + np.log(density).sum())
+
+
+def none_log_likelihood(belief: BeliefParams, scan_log_likelihood: float, beams: int) -> float:
+    """log L of "none of the maps" for one update: the scan's continuity log-likelihood
+    (:func:`continuity_log_likelihood`) plus ``none_penalty`` per beam, tempered like
+    the maps' evidence.
+
+    A scan of a plain corridor is predicted well from itself, so a map must explain
+    it well to beat "none"; a cluttered scan is not, and "none" needs the maps to
+    fail. The penalty, the price of a place no map shows, is calibrated on the
+    shared data (docs/method.md, "The open world").
+    """
+    return belief.evidence_temperature * (scan_log_likelihood + beams * belief.none_penalty)
 
 
 class BeliefTracker:

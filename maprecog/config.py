@@ -267,19 +267,18 @@ class BeliefParams:
     # hypothesis has a mean log pz per beam of at least this (log 0.5: a
     # geometric-mean beam likelihood of 0.5 under the beam model).
     min_fit: float = math.log(0.5)
-    # The consecutive updates at which it must: more is safer when the robot's map
-    # may be missing, and slower (docs/decision-rule.md).
+    # The consecutive updates at which it must (more decides later; docs/decision-rule.md).
     explained_updates: int = 2
     # "maprecog": the threshold and min_fit at consecutive updates; "paper": the
     # threshold alone (see maprecog.belief).
     decision_rule: str = "maprecog"
     # The open world (maprecog.belief, docs/method.md "The open world"): the
-    # prior of "none of the maps" (0: the paper's closed set), the beam-model
-    # log pz per beam its observation model gives every beam, and the per-update
-    # probability that the robot moves to another map or none (0: the paper's
-    # static belief; above 0 lost filters also re-localise).
+    # prior of "none of the maps" (0: the paper's closed set), the log-likelihood
+    # per beam its observation model pays for a place no map shows, and the
+    # per-update probability that the robot moves to another map or none (0: the
+    # paper's static belief; above 0 lost filters also re-localise).
     none_prior: float = 0.1
-    none_log_pz: float = -3.5
+    none_penalty: float = -1.9
     switch_rate: float = 0.001
 
     def __post_init__(self) -> None:
@@ -297,8 +296,8 @@ class BeliefParams:
             "none_prior must be in [0, 1)",
         )
         _check(
-            _finite(self.none_log_pz) and self.none_log_pz <= 0.0,
-            "none_log_pz must be a number <= 0",
+            _finite(self.none_penalty) and self.none_penalty <= 0.0,
+            "none_penalty must be a number <= 0",
         )
         _check(
             _finite(self.switch_rate) and 0.0 <= self.switch_rate < 1.0,

@@ -179,7 +179,7 @@ def replay(result: Recognition, likelihood: str, params: RunParams) -> VariantRu
     trace = np.empty((len(result.history), len(names)))
     for k, record in enumerate(result.history):
         steps = [record.maps[n] for n in names]
-        none_log = none_log_likelihood(params.belief, record.beams)
+        none_log = none_log_likelihood(params.belief, record.continuity, record.beams)
         trace[k] = tracker.observe(steps, record.blind, likelihood, none_log)
     final = ranking(dict(zip(names, map(float, tracker.probabilities), strict=True)))
     winner = final[0][0] if result.history else None

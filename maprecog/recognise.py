@@ -19,7 +19,13 @@ import numpy as np
 
 from maprecog.amcl import BeamSelection, FilterStep, LaserFrame, MapFilter
 from maprecog.amcl.recovery import LostWatch
-from maprecog.belief import NONE, BeliefTracker, map_step, none_log_likelihood
+from maprecog.belief import (
+    NONE,
+    BeliefTracker,
+    continuity_log_likelihood,
+    map_step,
+    none_log_likelihood,
+)
 from maprecog.config import AmclParams, RunParams
 from maprecog.errors import MaprecogError, ScanLogError
 from maprecog.gate import OdometryGate
@@ -140,7 +146,11 @@ class Recogniser:
         steps, map_steps = self._update_filters(self.gate.last, odom, laser)
         self.gate.passed(odom)
         self._last_steps = steps
-        return self._record(map_steps, scan, index, blind, laser.ranges.size)
+        a = self.amcl
+        continuity = continuity_log_likelihood(
+            laser.ranges, self.beams.range_max, a.z_max, a.z_rand
+        )
+        return self._record(map_steps, scan, index, blind, laser.ranges.size, continuity)
 
     def _update_filters(
         self, old: np.ndarray | None, odom: np.ndarray, laser: LaserFrame
@@ -161,12 +171,18 @@ class Recogniser:
         return [s for s, _ in done], [m for _, m in done]
 
     def _record(
-        self, map_steps: list[MapStep], scan: Scan, index: int, blind: bool, beams: int
+        self,
+        map_steps: list[MapStep],
+        scan: Scan,
+        index: int,
+        blind: bool,
+        beams: int,
+        continuity: float,
     ) -> StepRecord:
         """Fold one update into the belief; note a new decision."""
         tracker = self.tracker
         known = len(tracker.decisions)
-        none_log = none_log_likelihood(self.params.belief, beams)
+        none_log = none_log_likelihood(self.params.belief, continuity, beams)
         probs = tracker.observe(map_steps, blind, None, none_log)
         decision = None
         for step, hypothesis in tracker.decisions[known:]:
@@ -182,6 +198,7 @@ class Recogniser:
             blind=blind,
             none=tracker.none_probability,
             beams=beams,
+            continuity=continuity,
             decision=decision,
         )
         if self.keep_history:

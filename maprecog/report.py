@@ -38,6 +38,7 @@ def step_to_dict(record: StepRecord) -> dict:
         "beams": record.beams,
         "beliefs": dict(record.beliefs),
         "none": record.none,
+        "continuity": record.continuity,
         "maps": {
             name: {
                 "f": m.f,

@@ -45,6 +45,7 @@ class StepRecord:
     blind: bool = False  # the scan had no valid beam, so the belief was left as it was
     none: float | None = None  # belief of "none of the maps" (None: not a hypothesis)
     beams: int = 0  # beams of the scan the evidence scored
+    continuity: float = 0.0  # log p(scan | a place no map shows) (maprecog.belief)
     decision: Decision | None = None  # the decision this update made, if it made one
 
 

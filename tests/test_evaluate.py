@@ -152,7 +152,13 @@ def test_intel_rooms_every_window_on_its_own_room(radish):
     result = evaluate([str(rooms / "maps")], logs, RunParams(), workers=2)
     summary = result.summary("evidence")
     assert summary.with_truth == len(logs) == 10
-    assert summary.correct == 10 and summary.wrong_decisions == 0
+    # No window is decided on another room; each ranks its own room first, or (one
+    # window, t01/0, whose filter explains none of its first ten scans) is said to be
+    # on none of them (docs/method.md, "The open world").
+    assert summary.wrong_decisions == 0
+    runs = result.runs_of("evidence")
+    assert all(r.correct or r.verdict == "none" for r in runs)
+    assert summary.correct >= 9
 
 
 def test_cli_plots_one_figure_per_log_and_likelihood(tmp_path):

@@ -22,6 +22,7 @@ from maprecog.belief import (
     UNEXPLAINED_UPDATES,
     BeliefTracker,
     MapBelief,
+    continuity_log_likelihood,
     none_log_likelihood,
 )
 from maprecog.config import AmclParams, BeliefParams, RunParams
@@ -89,9 +90,23 @@ def test_switching_follows_the_robot_in_a_bounded_number_of_updates():
     assert _updates_to_follow(0.0) == 201
 
 
-def test_none_log_likelihood_is_the_tempered_per_beam_constant():
-    belief = BeliefParams(evidence_temperature=0.1, none_log_pz=-3.5)
-    assert none_log_likelihood(belief, 60) == pytest.approx(-21.0)
+def test_continuity_likelihood_by_hand():
+    # A no-return (the beam model's z_max + z_rand / range_max), a first valid beam
+    # (uniform over 10 m), and 2.1 m after 2.0 m: 0.8 N(2.1; 2.0, 0.05 * 2.0) + 0.2 / 10.
+    near = math.exp(-0.5) / (math.sqrt(2.0 * math.pi) * 0.1)
+    want = math.log(0.05 + 0.05 / 10.0) - math.log(10.0) + math.log(0.8 * near + 0.02)
+    got = continuity_log_likelihood(np.array([10.0, 2.0, 2.1]), 10.0, 0.05, 0.05)
+    assert got == pytest.approx(want, rel=1e-12)
+    # A jump of 3 m is all but uniform; a scan with no return at all is z_max alone.
+    jump = continuity_log_likelihood(np.array([2.0, 5.0]), 10.0, 0.05, 0.05)
+    assert jump == pytest.approx(-math.log(10.0) + math.log(0.02), abs=1e-9)
+    blind = continuity_log_likelihood(np.full(4, 10.0), 10.0, 0.05, 0.05)
+    assert blind == pytest.approx(4 * math.log(0.055))
+
+
+def test_none_log_likelihood_adds_the_penalty_and_tempers():
+    belief = BeliefParams(evidence_temperature=0.1, none_penalty=-1.9)
+    assert none_log_likelihood(belief, -40.0, 60) == pytest.approx(0.1 * (-40.0 - 114.0))
 
 
 def _none_tracker(**kw) -> BeliefTracker:
@@ -239,10 +254,9 @@ def test_the_static_closed_belief_does_not_follow():
 
 
 def test_a_log_of_no_loaded_map_is_said_to_be_none_plainly():
-    # The study log against the five other bundled maps, with "none" given a per-beam
-    # likelihood no other map reaches on it.
+    # The study log against the five other bundled maps, with no penalty on "none".
     grids = [g for g in read_maps([REPO / "maps"]) if g.name != "study"]
-    belief = BeliefParams(none_log_pz=-1.0)
+    belief = BeliefParams(none_penalty=0.0)
     result = recognise(grids, open_scans(REPO / "scans" / "study.csv"), RunParams(belief=belief))
     assert result.verdict == "none" and result.winner is None and result.pose is None
     doc = json.loads(json.dumps(result_to_dict(result)))

@@ -236,7 +236,7 @@ belief_options = _compose(
         type=click.FloatRange(0.0, 1.0, max_open=True),
         default=None,
         metavar="P",
-        help="Prior probability that the robot is on none of the maps (default 0.1; 0: the "
+        help="Prior probability that the robot is on none of the maps (default 0.01; 0: the "
         "paper's closed set). Evidence likelihood only.",
     ),
     click.option(

@@ -277,7 +277,7 @@ class BeliefParams:
     # per beam its observation model pays for a place no map shows, and the
     # per-update probability that the robot moves to another map or none (0: the
     # paper's static belief; above 0 lost filters also re-localise).
-    none_prior: float = 0.1
+    none_prior: float = 0.01
     none_penalty: float = -1.9
     switch_rate: float = 0.001
 

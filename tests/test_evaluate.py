@@ -152,9 +152,9 @@ def test_intel_rooms_every_window_on_its_own_room(radish):
     result = evaluate([str(rooms / "maps")], logs, RunParams(), workers=2)
     summary = result.summary("evidence")
     assert summary.with_truth == len(logs) == 10
-    # No window is decided on another room; each ranks its own room first, or (one
-    # window, t01/0, whose filter explains none of its first ten scans) is said to be
-    # on none of them (docs/method.md, "The open world").
+    # No window is decided on another room; each ranks its own room first, or is said
+    # to be on none of them (at seed 1, t01/0, whose filter explains none of its first
+    # ten scans; docs/method.md, "The open world").
     assert summary.wrong_decisions == 0
     runs = result.runs_of("evidence")
     assert all(r.correct or r.verdict == "none" for r in runs)

@@ -53,9 +53,10 @@ def run(
 ) -> None:
     """Run AMCL on every candidate map over the scan log and rank the maps.
 
-    Prints the ranking (rank, map, belief), the number of filter updates until
-    one map's belief reached the threshold, and the winner's pose on its map.
-    Exit status 0 when the log was processed (decided or not), 2 on bad input.
+    Prints the ranking (rank, map, belief) and the belief that the robot is on
+    none of the maps, the decision (a map, or none of them) and the filter updates
+    until it, and the winner's pose on its map. Exit status 0 when the log was
+    processed (decided or not), 2 on bad input.
 
     Example:
 

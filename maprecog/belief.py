@@ -1,7 +1,11 @@
-"""The belief over maps: a hidden Markov model with a static transition model.
+"""The belief over maps: a hidden Markov model over the maps and "none of them".
 
 After each filter update, map i's particle cloud is an observation with
 likelihood L_i; the belief is multiplied by L_i and normalised, in log space.
+Under the evidence likelihood the belief also holds "none of the maps"
+(observed through the scan's own continuity, :func:`continuity_log_likelihood`)
+and a sticky transition (``switch_rate``) lets the robot move between
+hypotheses; the paper's likelihoods keep a closed, static belief.
 
 Likelihoods (``--likelihood``):
   full        1 / (f * ||Sigma||)  the paper's equation 2
@@ -13,9 +17,10 @@ the x, y, yaw covariance (``--cov-norm``).
 
 Decision rules (``--decision-rule``):
   maprecog  the leading map's belief reaches the threshold and that map has
-            explained the scan (fit >= min_fit) at EXPLAINED_UPDATES
-            consecutive updates
-  paper     the leading map's belief reaches the threshold
+            explained the scan (fit >= min_fit) at ``explained_updates``
+            consecutive updates; "none" reaches it and no map has explained
+            the scan at UNEXPLAINED_UPDATES
+  paper     the leading hypothesis's belief reaches the threshold
 """
 
 from __future__ import annotations

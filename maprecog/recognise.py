@@ -2,10 +2,11 @@
 
 The recogniser gates updates on odometry (:mod:`maprecog.gate`), advances every
 map's filter on the calling thread and a thread pool (:mod:`maprecog.parallel`),
-and feeds each update of all maps to the belief (:mod:`maprecog.belief`) until
-one map is decided. It starts no process: a caller that wants numba's cold
-compile spread over two processes calls :func:`maprecog.precompile.compile_kernels`
-first, as the CLI does.
+and feeds each update of all maps, with the scan's likelihood under "none of the
+maps", to the belief (:mod:`maprecog.belief`) until a map or "none" is decided (or,
+without stop, to the end, noting every change of decision). It starts no process: a
+caller that wants numba's cold compile spread over two processes calls
+:func:`maprecog.precompile.compile_kernels` first, as the CLI does.
 """
 
 from __future__ import annotations

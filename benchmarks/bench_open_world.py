@@ -115,9 +115,11 @@ def stream(case: Case, seed: int, cache: Path) -> list[dict]:
         return [r for r in map(json.loads, handle) if r["type"] == "step"]
 
 
-def replay(steps: list[dict], names: list[str], belief: BeliefParams) -> list[tuple[int, int, str]]:
-    """The decisions (update, scan, map or "none") of the belief over ``names``; the map
-    ranked first when the run ended is kept in ``replay.leader``."""
+def replay(
+    steps: list[dict], names: list[str], belief: BeliefParams
+) -> tuple[list[tuple[int, int, str]], str]:
+    """The decisions (update, scan, map or "none") of the belief over ``names``, and the
+    map ranked first when the run ended."""
     tracker = BeliefTracker.for_params(len(names), belief)
     decisions = []
     for record in steps:
@@ -137,8 +139,7 @@ def replay(steps: list[dict], names: list[str], belief: BeliefParams) -> list[tu
             decisions.append((update, record["scan"], said))
         if belief.stop and tracker.decisions:
             break
-    replay.leader = names[int(tracker.probabilities.argmax())]
-    return decisions
+    return decisions, names[int(tracker.probabilities.argmax())]
 
 
 def _num(value) -> float:
@@ -183,7 +184,7 @@ def drive_report(case: Case, steps: list[dict], belief: BeliefParams) -> list[tu
         ("all maps", names),
         (f"without {case.second}", [n for n in names if n != case.second]),
     ):
-        decided = replay(steps, subset, dataclasses.replace(belief, stop=False))
+        decided, _ = replay(steps, subset, dataclasses.replace(belief, stop=False))
         target = case.second if case.second in subset else "none"
         at_switch = _state(decided, switch - 1)
         reached = next(
@@ -222,7 +223,7 @@ def check_against_runs(selected: list[Case], seed: int, belief: BeliefParams, co
         for m in maps:
             argv += ["--maps", str(m)]
         doc = json.loads(subprocess.run(argv, capture_output=True, text=True, check=True).stdout)
-        replayed = replay(steps, names, belief)
+        replayed, _ = replay(steps, names, belief)
         real = [(d["step"], d["scan"], d["map"] or "none") for d in doc["decisions"]]
         print(f"check {case.name} seed {seed}: run {real} replay {replayed}",
               "same" if real == replayed else "DIFFERENT")  # fmt: skip
@@ -269,14 +270,15 @@ def main() -> None:
                 continue
             names = sorted(steps[0]["maps"])
             group = f"room {case.log.parts[-5]}" if case.kind == "room" else case.kind
-            closed[group].append(outcome(replay(steps, names, belief), case.truth))
-            first[group].append(replay.leader == case.truth)
+            decided, leader = replay(steps, names, belief)
+            closed[group].append(outcome(decided, case.truth))
+            first[group].append(leader == case.truth)
             if args.closed_only or case.kind == "bundled":
                 continue
             if case.kind == "building" and window not in ("0", "1"):
                 continue
             subset = [n for n in names if n != case.truth]
-            result = outcome(replay(steps, subset, belief), None)
+            result = outcome(replay(steps, subset, belief)[0], None)
             opened[case.kind].append(result)
             if result[0] != "none":
                 print(f"  open set, seed {seed}: {case.name} without {case.truth}: {result}")

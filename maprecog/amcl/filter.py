@@ -179,12 +179,20 @@ class MapFilter:
         (``update(None, odom, laser)``): that update's evidence is again an
         estimate of p(z | map) under the uniform prior.
         """
+        found, hypotheses = self._search_poses(x, y)
+        self._start_seeded(hypotheses, self.search.spread(found))
+        return found
+
+    def _search_poses(
+        self, x: np.ndarray, y: np.ndarray
+    ) -> tuple[list[PoseHypothesis], np.ndarray]:
+        """The global search's hypotheses for endpoints (x, y), and their poses as (K, 3);
+        the search grid is built on first use."""
         if self.search is None:
             self.search = GlobalSearch(self.grid, self.params)
         found = self.search.hypotheses(x, y, self.params.search_hypotheses, self.chunks)
-        hypotheses = np.array([[h.x, h.y, h.yaw] for h in found], dtype=np.float64)
-        self._start_seeded(hypotheses.reshape(-1, 3), self.search.spread(found))
-        return found
+        poses = np.array([[h.x, h.y, h.yaw] for h in found], dtype=np.float64).reshape(-1, 3)
+        return found, poses
 
     def _start_seeded(self, hypotheses: np.ndarray, spread: tuple[float, float]) -> None:
         count = self.particle_limit
@@ -209,14 +217,9 @@ class MapFilter:
         cell and one heading step wide, plus the uniform share, weighted against
         the uniform prior as at a search start.
         """
-        if self.search is None:
-            self.search = GlobalSearch(self.grid, self.params)
-        found = self.search.hypotheses(
-            laser.valid_x, laser.valid_y, self.params.search_hypotheses, self.chunks
-        )
+        found, hypotheses = self._search_poses(laser.valid_x, laser.valid_y)
         lost = False
         if found:
-            hypotheses = np.array([[h.x, h.y, h.yaw] for h in found], dtype=np.float64)
             candidates = self.search.around(hypotheses, self.search.resolution, found[0].yaw_step)
             fits = self._fits(laser, candidates).reshape(len(found), -1)
             sample = self.particles.sample(LOST_CHECK_PARTICLES, self.state)

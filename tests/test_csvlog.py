@@ -18,7 +18,15 @@ from hypothesis import strategies as st
 from maprecog.errors import ScanLogError
 from maprecog.io.csvlog import REQUIRED_COLUMNS, TruncatedRowError, read_csv_log, write_csv_log
 from maprecog.io.registry import open_scans
-from maprecog.scans import Scan, ScanGeometry
+from maprecog.scans import (
+    MAX_BEARING,
+    MAX_POSITION,
+    MAX_RANGE,
+    MAX_STAMP,
+    MAX_YAW,
+    Scan,
+    ScanGeometry,
+)
 
 GEOMETRY = {"angle_min": -1.5, "angle_increment": 1.5, "range_min": 0.02, "range_max": 50.0}
 
@@ -336,7 +344,6 @@ def test_write_to_a_handle():
         ([make_scan(0.0, gt=(0.0, 0.0, 0.0)), make_scan(1.0)], "either every scan has gt"),
         ([make_scan(0.0), make_scan(1.0, ranges=(1.0, 2.0, 3.0))], "another geometry"),
         ([make_scan(1.0), make_scan(0.0)], "earlier than the scan before it"),
-        ([make_scan(math.nan)], "non-finite"),
         ([make_scan(0.0, geometry=ScanGeometry(-1.0, 1.0, 0.02, 30.0, 5))], "has 2 ranges"),
     ],
 )
@@ -347,25 +354,33 @@ def test_write_refuses_what_the_reader_would_reject_and_leaves_no_file(tmp_path,
     assert list(tmp_path.iterdir()) == []
 
 
-finite = st.floats(allow_nan=False, allow_infinity=False)
+def within(bound: float):
+    return st.floats(-bound, bound)
+
+
+# Readings a LaserScan can hold (the reader reads one beyond float32 as inf).
+readings = st.floats(width=32)
 
 
 @st.composite
 def scan_lists(draw) -> list[Scan]:
     n_beams = draw(st.integers(1, 6))
     range_min = draw(st.floats(0.0, 10.0))
-    range_max = draw(st.floats(0.0, 1e4))
-    assume(range_min < range_max)
-    geometry = ScanGeometry(draw(finite), draw(finite), range_min, range_max, n_beams)
-    stamps = sorted(draw(st.lists(finite, min_size=1, max_size=5)))
+    range_max = draw(st.floats(0.0, MAX_RANGE))
+    assume(np.float32(range_min) < np.float32(range_max))
+    angle_min = draw(within(MAX_BEARING))
+    increment = draw(within(MAX_BEARING))
+    assume(abs(angle_min + (n_beams - 1) * increment) <= MAX_BEARING)
+    geometry = ScanGeometry(angle_min, increment, range_min, range_max, n_beams)
+    stamps = sorted(draw(st.lists(within(MAX_STAMP), min_size=1, max_size=5)))
     with_gt = draw(st.booleans())
-    poses = st.tuples(finite, finite, finite)
+    poses = st.tuples(within(MAX_POSITION), within(MAX_POSITION), within(MAX_YAW))
     return [
         Scan(
             stamp=stamp,
             odom=draw(poses),
             geometry=geometry,
-            ranges=np.array(draw(st.lists(st.floats(), min_size=n_beams, max_size=n_beams))),
+            ranges=np.array(draw(st.lists(readings, min_size=n_beams, max_size=n_beams))),
             gt=draw(poses) if with_gt else None,
         )
         for stamp in stamps

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import gzip
 import json
+from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
@@ -75,3 +77,20 @@ def test_bag_and_csv_of_one_log_give_byte_identical_json(radish, tmp_path):
     ]
     assert outs[0].exit_code == outs[1].exit_code == 0
     assert outs[0].output == outs[1].output
+
+
+def test_gzipped_csv_log_gives_the_same_json_as_the_csv(tmp_path):
+    study = Path(__file__).resolve().parents[1] / "scans" / "study.csv"
+    text = "".join(study.read_text().splitlines(True)[:60])
+    plain = tmp_path / "study.csv"
+    plain.write_text(text)
+    packed = tmp_path / "study.csv.gz"
+    packed.write_bytes(gzip.compress(text.encode()))
+    maps = str(study.parents[1] / "maps")
+    outs = [
+        CliRunner().invoke(cli, ["run", "--maps", maps, "--scans", str(log), "--json"])
+        for log in (plain, packed)
+    ]
+    assert outs[0].exit_code == outs[1].exit_code == 0, outs[1].output
+    assert outs[0].output == outs[1].output
+    assert json.loads(outs[0].output)["scans"] > 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -112,3 +113,19 @@ def test_a_scan_with_more_or_fewer_ranges_than_its_geometry_is_refused_with_its_
         recogniser.close()
     with pytest.raises(ValueError, match="180 ranges"):
         BeamSelection.of(geometry, AmclParams()).frame(np.full(180, 1.0))
+
+
+def test_a_reading_beyond_float32_is_a_no_return_without_a_warning():
+    geometry = ScanGeometry(-math.pi / 2, math.pi / 180, RANGE_MIN, RANGE_MAX, 181)
+    ranges = np.full(181, 2.0)
+    ranges[[10, 90]] = 1e39
+    selection = BeamSelection.of(geometry, AmclParams())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        frame = selection.frame(ranges)
+    plain = np.full(181, 2.0)
+    plain[[10, 90]] = np.inf
+    reference = selection.frame(plain)
+    np.testing.assert_array_equal(frame.ranges, reference.ranges)
+    np.testing.assert_array_equal(frame.valid_x, reference.valid_x)
+    assert frame.valid_x.size == reference.valid_x.size < selection.index.size

@@ -8,6 +8,7 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -130,3 +131,96 @@ def test_ctrl_c_while_numba_compiles_is_noted_and_a_second_one_raises():
         with pytest.raises(KeyboardInterrupt):
             handler(signal.SIGINT, sys._getframe())
         assert pressed()
+
+
+# --- logs given by the path of a pipe, a FIFO or a device --------------------------------------
+
+SHORT_LOG = "".join(ROWS[:41])
+
+
+@pytest.fixture(scope="module")
+def short_log_json(tmp_path_factory):
+    """The --json output of a run on a 40-scan log read from a regular file."""
+    path = tmp_path_factory.mktemp("short") / "short.csv"
+    path.write_text(SHORT_LOG)
+    proc = _run_by_path(str(path))
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+def _run_by_path(scans: str, *extra, **popen):
+    return subprocess.run(
+        [*COMMAND, "run", "--maps", MAPS, "--scans", scans, "--json", *extra],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        **popen,
+    )
+
+
+def _write_then_close(fd_or_path, text: str) -> threading.Thread:
+    def write() -> None:
+        with open(fd_or_path, "w") as pipe:
+            pipe.write(text)
+
+    writer = threading.Thread(target=write, daemon=True)
+    writer.start()
+    return writer
+
+
+def test_dev_stdin_from_a_pipe_reads_like_the_file(short_log_json):
+    proc = _run_by_path("/dev/stdin", input=SHORT_LOG)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == short_log_json
+
+
+def test_a_pipe_given_by_its_dev_fd_path_reads_like_the_file(short_log_json):
+    """What ``--scans <(cat log)`` gives: a /dev/fd path that can be opened only once."""
+    read_fd, write_fd = os.pipe()
+    writer = _write_then_close(write_fd, SHORT_LOG)
+    try:
+        proc = _run_by_path(f"/dev/fd/{read_fd}", pass_fds=(read_fd,))
+    finally:
+        os.close(read_fd)
+    writer.join(timeout=10)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == short_log_json
+
+
+def test_a_fifo_without_an_extension_reads_like_the_file(tmp_path, short_log_json):
+    fifo = tmp_path / "robot_scans"
+    os.mkfifo(fifo)
+    writer = _write_then_close(fifo, SHORT_LOG)
+    proc = _run_by_path(str(fifo))
+    writer.join(timeout=10)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == short_log_json
+
+
+def test_a_fifo_named_as_a_carmen_log_is_refused_without_waiting_for_a_writer(tmp_path):
+    fifo = tmp_path / "robot.log"
+    os.mkfifo(fifo)
+    proc = _run_by_path(str(fifo))
+    assert proc.returncode == 2
+    assert proc.stderr == (
+        f"Error: {fifo}: is a pipe, FIFO or device; CARMEN logs must be regular files (save "
+        "the stream to a file first)\n"
+    )
+
+
+@pytest.mark.parametrize(
+    ("scans", "extra", "message"),
+    [
+        ("/dev/zero", (), "Error: /dev/zero: cannot tell the scan log format"),
+        ("/dev/zero", ("--format", "csv"), "Error: /dev/zero:1: "),
+        ("/dev/null", (), "Error: /dev/null: cannot tell the scan log format"),
+        (str(REPO / "maps"), (), "is a folder but not a ROS 2 bag"),
+    ],
+)
+def test_devices_and_folders_are_named_for_what_they_are(scans, extra, message):
+    proc = _run_by_path(scans, *extra)
+    assert proc.returncode == 2
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: ")
+    assert message in lines[0]
+    assert "not found" not in lines[0]

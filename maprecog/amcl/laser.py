@@ -113,8 +113,12 @@ class BeamSelection:
         )
 
     def frame(self, ranges: np.ndarray) -> LaserFrame:
-        """One scan: its selected ranges (float32, as a LaserScan holds them), valid endpoints."""
-        ranges = np.asarray(ranges, dtype=np.float32)
+        """One scan: its selected ranges (float32, as a LaserScan holds them), valid endpoints.
+
+        A reading beyond float32 becomes inf, a no-return, like any reading >= range_max.
+        """
+        with np.errstate(over="ignore"):
+            ranges = np.asarray(ranges, dtype=np.float32)
         if ranges.shape != (self.beams,):
             raise ValueError(f"the scan has {ranges.size} ranges, its geometry {self.beams}")
         size = self.index.size

@@ -5,6 +5,22 @@ a live pipe. Every broken rule raises :class:`ScanLogError` with the file name,
 line and column; a short last line without a newline (a row cut off at the end
 of the stream) raises :class:`TruncatedRowError`, so a live run can stop cleanly
 with the results it has.
+
+Memory stays bounded whatever the input: a line may hold at most
+:data:`MAX_LINE_CHARS` characters (its line end included), a header at most
+:data:`MAX_COLUMNS` columns and :data:`~maprecog.scans.MAX_BEAMS` range columns,
+and a row's fields are counted before it is split. A log file that starts with
+the gzip magic bytes is gunzipped.
+
+Values are checked where they are read, against the bounds of
+:mod:`maprecog.scans`: the stamp within ±1e11 s; odom_x, odom_y, gt_x, gt_y
+within ±1e9 m; odom_theta, gt_theta within ±1e6 rad; angle_min,
+angle_increment, laser_theta within ±4π rad; laser_x, laser_y within ±1000 m;
+``0 <= range_min < range_max <= 1e4`` m, range_min below range_max also in
+float32; at most 100000 range columns. A range reading may be any number, nan,
+inf or empty: one that is ``< range_min`` or ``>= range_max`` is "no return"
+(one beyond float32 is read as inf). Stamps may be negative; they must
+not decrease.
 """
 
 from __future__ import annotations
@@ -19,8 +35,8 @@ import numpy as np
 
 from maprecog.errors import ScanLogError
 from maprecog.io.atomic import atomic_write
-from maprecog.io.logfile import open_log_file
-from maprecog.scans import Scan, ScanGeometry
+from maprecog.io.logfile import GZIP_ERRORS, GZIP_MAGIC, open_log_stream
+from maprecog.scans import MAX_BEAMS, Scan, ScanGeometry, ScanValueError, value_problem
 
 POSE_COLUMNS = ("stamp", "odom_x", "odom_y", "odom_theta")
 GEOMETRY_COLUMNS = ("angle_min", "angle_increment", "range_min", "range_max")
@@ -30,6 +46,12 @@ GT_COLUMNS = ("gt_x", "gt_y", "gt_theta")
 # mounting pose on the base, written by ``convert`` when the source recorded it.
 LASER_COLUMNS = ("laser_x", "laser_y", "laser_theta")
 STDIN_NAME = "<stdin>"
+MAX_LINE_CHARS = 4 * 1024 * 1024
+"""Longest line, line end included: a row of MAX_BEAMS ranges of up to 40 characters each."""
+MAX_COLUMNS = MAX_BEAMS + 1000
+"""Most columns in a header: the range columns and room for other columns."""
+UTF16_BOMS = (b"\xff\xfe", b"\xfe\xff")
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 _RANGE_COLUMN = re.compile(r"r(\d+)")
 
@@ -38,6 +60,29 @@ ScanSource = str | os.PathLike[str] | IO[str] | IO[bytes]
 
 class TruncatedRowError(ScanLogError):
     """The last line of the input is a row cut short (no newline, too few fields)."""
+
+
+class SkippedRows:
+    """The garbled rows a live stream skipped, in bounded memory: how many, and the first.
+
+    Give an instance as the reader's ``on_bad_row``; :meth:`summary` is the warning
+    to print at the end (None when no row was skipped). Only the first error is
+    kept, so an endless stream of garbage does not fill the memory.
+    """
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.first: ScanLogError | None = None
+
+    def __call__(self, error: ScanLogError) -> None:
+        self.count += 1
+        if self.first is None:
+            self.first = error
+
+    def summary(self) -> str | None:
+        if self.first is None:
+            return None
+        return f"skipped {self.count} garbled row(s) of the stream; the first: {self.first}"
 
 
 def read_csv_log(source: ScanSource, options=None) -> Iterator[Scan]:
@@ -85,58 +130,109 @@ def write_csv_log(
 
 def _read_path(path: str | os.PathLike[str], on_bad_row=None) -> Iterator[Scan]:
     name = os.fspath(path)
-    with open_log_file(name) as handle:
+    with open_log_stream(name).stream as handle:
         yield from _parse(_handle_lines(handle, name), name, on_bad_row)
 
 
 def _handle_lines(handle: IO, name: str) -> Iterator[tuple[int, str]]:
-    """(line number, text) per line, decoding bytes as UTF-8 and refusing binary data."""
-    lines = iter(handle)
+    """(line number, text) per line, decoding bytes as UTF-8 and refusing binary data.
+
+    A line is read with a length limit, so a huge line (or binary data without
+    line ends) never sits whole in memory.
+    """
     number = 0
     while True:
-        try:
-            line = next(lines)
-        except StopIteration:
-            return
-        except UnicodeDecodeError as err:
-            raise ScanLogError(
-                "is not UTF-8 text (binary data?); a scan log must be a CSV text file",
-                path=name,
-                line=number + 1,
-            ) from err
-        except OSError as err:
-            raise ScanLogError(f"cannot read scan log ({err})", path=name, line=number + 1) from err
         number += 1
+        line = _read_line(handle, name, number)
+        if not line:
+            return
         if isinstance(line, bytes):
-            try:
-                line = line.decode("utf-8")
-            except UnicodeDecodeError as err:
-                raise ScanLogError(
-                    "is not UTF-8 text (binary data?); a scan log must be a CSV text file",
-                    path=name,
-                    line=number,
-                ) from err
+            line = _decoded(line, name, number)
         if number == 1:
             line = line.removeprefix("\ufeff")
-        if "\x00" in line:
-            raise ScanLogError(
-                "contains NUL bytes (binary data?); a scan log must be a CSV text file",
-                path=name,
-                line=number,
-            )
+        _check_text(line, name, number)
         yield number, line
+
+
+def _read_line(handle: IO, name: str, number: int) -> str | bytes:
+    """The next line (empty at the end), at most MAX_LINE_CHARS characters long."""
+    try:
+        line = handle.readline(MAX_LINE_CHARS + 1)
+    except UnicodeDecodeError as err:
+        raise _not_utf8(name, number) from err
+    except GZIP_ERRORS as err:
+        raise ScanLogError(f"cannot read scan log ({err})", path=name, line=number) from err
+    if len(line) > MAX_LINE_CHARS:
+        raise ScanLogError(
+            f"line is longer than {MAX_LINE_CHARS} characters; a CSV v1 row is far shorter "
+            "(binary data, or lines not ended by newlines?)",
+            path=name,
+            line=number,
+        )
+    return line
+
+
+def _decoded(line: bytes, name: str, number: int) -> str:
+    """The line as text; UTF-16 and gzip data are named as such, other non-UTF-8 refused."""
+    if number == 1 and line.startswith(UTF16_BOMS):
+        raise ScanLogError(
+            "is UTF-16 text; a scan log must be UTF-8 (save it as UTF-8)", path=name, line=1
+        )
+    if number == 1 and line.startswith(GZIP_MAGIC):
+        raise ScanLogError(
+            "is gzip-compressed; gunzip it first, or give the compressed file's path",
+            path=name,
+            line=1,
+        )
+    try:
+        return line.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise _not_utf8(name, number) from err
+
+
+def _not_utf8(name: str, number: int) -> ScanLogError:
+    return ScanLogError(
+        "is not UTF-8 text (binary data?); a scan log must be a CSV text file",
+        path=name,
+        line=number,
+    )
+
+
+def _check_text(line: str, name: str, number: int) -> None:
+    """Refuse NUL bytes and a carriage return inside a line (a file with CR-only line ends)."""
+    if "\x00" in line:
+        raise ScanLogError(
+            "contains NUL bytes (binary data?); a scan log must be a CSV text file",
+            path=name,
+            line=number,
+        )
+    body = line.removesuffix("\n").removesuffix("\r")
+    if "\r" in body:
+        raise ScanLogError(
+            "has a carriage return inside a line (old Mac line ends?); end lines with LF or CRLF",
+            path=name,
+            line=number,
+        )
 
 
 class _Layout:
     """Where each value sits in a row, found from the header by column name."""
 
     def __init__(self, header: str, name: str, line: int) -> None:
+        n_columns = header.count(",") + 1
+        if n_columns > MAX_COLUMNS:
+            raise ScanLogError(
+                f"header has {n_columns} columns; a CSV v1 header has at most {MAX_COLUMNS} "
+                f"(up to {MAX_BEAMS} range columns and the others)",
+                path=name,
+                line=line,
+            )
         names = [column.strip() for column in header.rstrip("\r\n").split(",")]
         seen: set[str] = set()
         for column in names:
             if column in seen:
                 raise ScanLogError(
-                    f"header names column '{column}' twice; every column name must be unique",
+                    f"header names column {_shown(column)} twice; every column name must be unique",
                     path=name,
                     line=line,
                 )
@@ -152,23 +248,7 @@ class _Layout:
         gt_present = _all_or_none(GT_COLUMNS, seen, "ground-truth", name, line)
         laser_present = _all_or_none(LASER_COLUMNS, seen, "laser-pose", name, line)
 
-        beams: dict[int, int] = {}
-        for index, column in enumerate(names):
-            match = _RANGE_COLUMN.fullmatch(column)
-            if match:
-                beam = int(match.group(1))
-                if beam in beams:
-                    raise ScanLogError(
-                        f"header names beam {beam} twice ('{names[beams[beam]]}' and "
-                        f"'{column}'); range columns must be r0..r<N-1>",
-                        path=name,
-                        line=line,
-                    )
-                beams[beam] = index
-        if not beams:
-            raise ScanLogError(
-                "header has no range columns; name them r0, r1, ... r<N-1>", path=name, line=line
-            )
+        beams = _range_columns(names, name, line)
         gaps = sorted(set(range(len(beams))) - beams.keys())
         if gaps:
             raise ScanLogError(
@@ -190,6 +270,43 @@ class _Layout:
         self.range_slice = slice(first, first + len(beams)) if contiguous else None
 
 
+def _range_columns(names: list[str], name: str, line: int) -> dict[int, int]:
+    """Beam number -> index of its column in the header; each beam once, below MAX_BEAMS."""
+    beams: dict[int, int] = {}
+    for index, column in enumerate(names):
+        match = _RANGE_COLUMN.fullmatch(column)
+        if not match:
+            continue
+        digits = match.group(1)
+        if len(digits) > len(str(MAX_BEAMS)) or int(digits) >= MAX_BEAMS:
+            raise ScanLogError(
+                f"header names range column {_shown(column)}; a scan has at most {MAX_BEAMS} "
+                f"beams, r0 to r{MAX_BEAMS - 1}",
+                path=name,
+                line=line,
+            )
+        beam = int(digits)
+        if beam in beams:
+            raise ScanLogError(
+                f"header names beam {beam} twice ('{names[beams[beam]]}' and "
+                f"'{column}'); range columns must be r0..r<N-1>",
+                path=name,
+                line=line,
+            )
+        beams[beam] = index
+    if not beams:
+        raise ScanLogError(
+            "header has no range columns; name them r0, r1, ... r<N-1>", path=name, line=line
+        )
+    return beams
+
+
+def _shown(text: str, limit: int = 40) -> str:
+    """``text`` quoted for a message, cut short when long (a field can be megabytes)."""
+    text = text.strip()
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + f"... ({len(text)} chars)"
+
+
 def _all_or_none(columns: tuple[str, ...], seen: set[str], what: str, name: str, line: int):
     present = [column for column in columns if column in seen]
     if present and len(present) != len(columns):
@@ -206,7 +323,8 @@ def _parse(lines: Iterator[tuple[int, str]], name: str, on_bad_row=None) -> Iter
     """Turn numbered lines into scans, checking every rule of the format.
 
     With ``on_bad_row``, a row that breaks a rule of its own (not the header,
-    not the laser geometry) is reported to it and skipped.
+    not the laser geometry) is reported to it and skipped. A first row cut off
+    is an ordinary error: there are no results to stop with.
     """
     layout: _Layout | None = None
     state = _ParseState()
@@ -219,7 +337,11 @@ def _parse(lines: Iterator[tuple[int, str]], name: str, on_bad_row=None) -> Iter
             continue
         try:
             scan = _row(line, number, layout, state, name)
-        except TruncatedRowError:
+        except TruncatedRowError as err:
+            if count == 0:
+                raise ScanLogError(
+                    f"{err.message}; the log holds no complete scan", path=name, line=number
+                ) from None
             raise
         except _RowError as err:
             if on_bad_row is None:
@@ -250,23 +372,24 @@ class _RowError(Exception):
 
 
 def _row(line: str, number: int, layout: _Layout, state: _ParseState, name: str) -> Scan:
-    fields = line.rstrip("\r\n").split(",")
-    if len(fields) != layout.n_fields:
-        if len(fields) < layout.n_fields and not line.endswith("\n"):
+    n_fields = line.count(",") + 1
+    if n_fields != layout.n_fields:
+        if n_fields < layout.n_fields and not line.endswith("\n"):
             raise TruncatedRowError(
-                f"last row is cut off ({len(fields)} of {layout.n_fields} fields, no "
+                f"last row is cut off ({n_fields} of {layout.n_fields} fields, no "
                 "newline); the log ended in the middle of a row",
                 path=name,
                 line=number,
             )
         raise _RowError(
             ScanLogError(
-                f"row has {len(fields)} fields but the header has {layout.n_fields}; every "
+                f"row has {n_fields} fields but the header has {layout.n_fields}; every "
                 "row needs one field per header column",
                 path=name,
                 line=number,
             )
         )
+    fields = line.rstrip("\r\n").split(",")
     try:
         values = _scalars(fields, layout, name, number)
         ranges = _ranges(fields, layout, name, number)
@@ -308,14 +431,14 @@ def _row(line: str, number: int, layout: _Layout, state: _ParseState, name: str)
 
 
 def _scalars(fields: list[str], layout: _Layout, name: str, number: int) -> list[float]:
-    """The pose, geometry (and gt) values of a row; each must be a finite number."""
+    """The pose, geometry (and gt, laser pose) values of a row; each finite and within bounds."""
     values = []
     for column, index in zip(layout.scalar_columns, layout.scalar_index, strict=True):
         text = fields[index]
         try:
             value = float(text)
         except ValueError:
-            problem = "is empty" if not text.strip() else f"is not a number ({text.strip()!r})"
+            problem = "is empty" if not text.strip() else f"is not a number ({_shown(text)})"
             raise ScanLogError(
                 f"{problem}; it needs a finite number (only range columns may be empty)",
                 path=name,
@@ -324,22 +447,37 @@ def _scalars(fields: list[str], layout: _Layout, name: str, number: int) -> list
             ) from None
         if not math.isfinite(value):
             raise ScanLogError(
-                f"is {text.strip()}; it needs a finite number (nan and inf are allowed in range "
-                "columns only)",
+                f"is {text.strip()[:40]}; it needs a finite number (nan and inf are allowed in "
+                "range columns only)",
                 path=name,
                 line=number,
                 column=column,
             )
+        problem = value_problem(column, value)
+        if problem is not None:
+            raise ScanLogError(problem, path=name, line=number, column=column)
         values.append(value)
     return values
 
 
 def _ranges(fields: list[str], layout: _Layout, name: str, number: int) -> np.ndarray:
-    """The row's range readings (float64); nan, inf and empty fields are kept as "no return"."""
+    """The row's range readings (float64); nan, inf and empty fields are kept as "no return".
+
+    A reading beyond float32 is read as inf of its sign: "no return" all the
+    same, and what the float32 sensor model would make of it, without a warning.
+    """
     if layout.range_slice is not None:
         texts = fields[layout.range_slice]
     else:
         texts = [fields[index] for index in layout.range_index]
+    ranges = _parsed_ranges(texts, name, number)
+    beyond = np.abs(ranges) > FLOAT32_MAX
+    if beyond.any():
+        ranges[beyond] = np.copysign(math.inf, ranges[beyond])
+    return ranges
+
+
+def _parsed_ranges(texts: list[str], name: str, number: int) -> np.ndarray:
     try:
         return np.array(texts, dtype=np.float64)
     except ValueError:
@@ -353,7 +491,7 @@ def _ranges(fields: list[str], layout: _Layout, name: str, number: int) -> np.nd
             ranges[beam] = float(text)
         except ValueError:
             raise ScanLogError(
-                f"is not a number ({text.strip()!r}); a range is a number, nan, inf or empty",
+                f"is not a number ({_shown(text)}); a range is a number, nan, inf or empty",
                 path=name,
                 line=number,
                 column=f"r{beam}",
@@ -364,22 +502,18 @@ def _ranges(fields: list[str], layout: _Layout, name: str, number: int) -> np.nd
 def _first_geometry(
     values: list[float], n_beams: int, laser_pose, name: str, number: int
 ) -> ScanGeometry:
-    range_min, range_max = values[6], values[7]
-    if not 0.0 <= range_min < range_max:
-        raise ScanLogError(
-            f"range_min {range_min!r} and range_max {range_max!r} must satisfy "
-            "0 <= range_min < range_max",
-            path=name,
-            line=number,
+    """The log's geometry from its first row; a geometry no laser has: ScanLogError here."""
+    try:
+        return ScanGeometry(
+            angle_min=values[4],
+            angle_increment=values[5],
+            range_min=values[6],
+            range_max=values[7],
+            n_beams=n_beams,
+            laser_pose=laser_pose,
         )
-    return ScanGeometry(
-        angle_min=values[4],
-        angle_increment=values[5],
-        range_min=range_min,
-        range_max=range_max,
-        n_beams=n_beams,
-        laser_pose=laser_pose,
-    )
+    except ScanValueError as err:
+        raise ScanLogError(err.message, path=name, line=number, column=err.field) from None
 
 
 def _geometry_change(
@@ -439,7 +573,11 @@ def _write(handle: IO[str], scans: Iterable[Scan], comments: Iterable[str], name
 
 
 def _check_writable(scan: Scan, first: Scan, previous_stamp: float, count: int, name: str) -> None:
-    """Refuse scans the reader would reject, before they reach the file."""
+    """Refuse scans the reader would reject, before they reach the file.
+
+    Their values need no check: constructing a Scan checked them against the
+    bounds the reader checks.
+    """
     where = f"scan {count} (stamp {scan.stamp!r})"
     if scan.geometry != first.geometry:
         raise ScanLogError(f"{where} has another geometry than the first scan", path=name)
@@ -453,9 +591,3 @@ def _check_writable(scan: Scan, first: Scan, previous_stamp: float, count: int, 
         raise ScanLogError(f"{where}: either every scan has gt or none has", path=name)
     if scan.stamp < previous_stamp:
         raise ScanLogError(f"{where} is earlier than the scan before it", path=name)
-    geometry = scan.geometry
-    scalars = [scan.stamp, *scan.odom, *(scan.gt or ()), *(geometry.laser_pose or ())]
-    scalars += [geometry.angle_min]
-    scalars += [geometry.angle_increment, geometry.range_min, geometry.range_max]
-    if not all(math.isfinite(value) for value in scalars):
-        raise ScanLogError(f"{where} has a non-finite stamp, odom, geometry or gt value", path=name)

@@ -1,7 +1,10 @@
 """Odometry from a bag: base poses from a nav_msgs/Odometry topic or from /tf, interpolated.
 
 Each source turns one message into (stamp, x, y, yaw) samples of the base in the
-odometry frame; :func:`interpolate` gives the pose between two samples.
+odometry frame; :func:`interpolate` gives the pose between two samples. A sample
+that is not finite, or lies farther than MAX_POSITION from the frame's origin,
+is dropped (and counted, for the message when no sample is left), so it never
+reaches the motion model.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from maprecog.io.transforms import (
     rigid_from_pose,
     rigid_from_transform,
 )
+from maprecog.scans import MAX_POSITION
 
 if TYPE_CHECKING:
     from rosbags.highlevel import AnyReader
@@ -59,12 +63,36 @@ def interpolate(history: deque[OdometrySample], stamp: int) -> tuple[float, floa
     )
 
 
-class TopicOdometry:
+class _Source:
+    """What both odometry sources share: dropping unusable samples, and counting them."""
+
+    def __init__(self) -> None:
+        self.dropped = 0
+
+    def _kept(self, sample: OdometrySample) -> list[OdometrySample]:
+        """``[sample]`` if it is finite and within ±MAX_POSITION, else ``[]`` (counted)."""
+        _, x, y, yaw = sample
+        if all(map(math.isfinite, (x, y, yaw))) and max(abs(x), abs(y)) <= MAX_POSITION:
+            return [sample]
+        self.dropped += 1
+        return []
+
+    def _dropped_note(self) -> str:
+        if not self.dropped:
+            return ""
+        return (
+            f" ({self.dropped} pose(s) dropped: not finite or farther than {MAX_POSITION:g} m "
+            "from the odometry frame's origin)"
+        )
+
+
+class TopicOdometry(_Source):
     """Base poses from a nav_msgs/Odometry topic (moved to ``base_frame`` via /tf_static)."""
 
     def __init__(
         self, topic: str, connections: list[Connection], static: FrameTree, base_frame: str
     ) -> None:
+        super().__init__()
         self.topic = topic
         self.connections = connections
         self.static = static
@@ -81,14 +109,16 @@ class TopicOdometry:
             offset = self.offsets[child]
             if offset is not None:
                 pose = pose.then(offset)
-        return [(stamp_ns(message.header.stamp), *pose.planar())]
+        return self._kept((stamp_ns(message.header.stamp), *pose.planar()))
 
     def looked_for(self) -> str:
         """Why no sample came, for the error message."""
+        if self.dropped:
+            return f"the odometry topic {self.topic} has no usable messages{self._dropped_note()}"
         return f"the odometry topic {self.topic} has no messages"
 
 
-class TfOdometry:
+class TfOdometry(_Source):
     """Base poses from a /tf stream: ``odom_frame`` -> ... -> ``base_frame``.
 
     A sample is made whenever the transform out of ``odom_frame`` on the chain to
@@ -106,6 +136,7 @@ class TfOdometry:
         odom_frame: str,
         base_frame: str,
     ) -> None:
+        super().__init__()
         self.topic = topic
         self.connections = connections
         self.static = static
@@ -128,7 +159,7 @@ class TfOdometry:
         chain = self._base_in_odom() if stamps else None
         if chain is None or chain[0] not in stamps:
             return []
-        return [(stamps[chain[0]], *chain[1].planar())]
+        return self._kept((stamps[chain[0]], *chain[1].planar()))
 
     def _base_in_odom(self) -> tuple[str, Rigid] | None:
         """(the odom frame's child on the chain, base pose in odom), or None if no chain."""
@@ -146,6 +177,11 @@ class TfOdometry:
 
     def looked_for(self) -> str:
         """Why no sample came, with the transforms seen, for the error message."""
+        if self.dropped:
+            return (
+                f"{self.topic} gives no usable pose of {self.base_frame} in {self.odom_frame}"
+                f"{self._dropped_note()}"
+            )
         seen = ", ".join(sorted(self.seen)) or "none"
         return (
             f"{self.topic} never links {self.odom_frame} -> {self.base_frame} (transforms seen: "

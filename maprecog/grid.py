@@ -13,9 +13,28 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from maprecog.scans import MAX_POSITION
+
 FREE = 0
 OCCUPIED = 100
 UNKNOWN = -1
+
+QUATERNION_TOLERANCE = 0.01
+"""Largest |x^2 + y^2 + z^2 + w^2 - 1| of a recorded rotation (bags, recorded runs): tf2's."""
+MAX_VARIANCE = MAX_POSITION**2
+"""Largest |entry| of a recorded pose covariance (m^2, rad^2): a spread of MAX_POSITION."""
+
+FILTER_BYTES_PER_CELL = 24
+"""Peak bytes per map cell of what a filter builds from the grid (default sensor model).
+
+At the peak, while the likelihood field is computed, these are alive at once:
+the int8 cells (1), the occupied mask (uint8, 1), the exact distance
+transform's two float64 grids (16) and the float32 distance field (4); 2 more
+cover the smaller per-cell tables built after it. Measured on a free
+20,000 x 20,000 map: 23 bytes of peak resident memory per cell.
+The beam model's range table comes on top, capped by its own limit
+(``RANGE_TABLE_LIMIT`` in :mod:`maprecog.amcl.sensor_models`).
+"""
 
 
 @dataclass(frozen=True)

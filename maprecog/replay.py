@@ -10,7 +10,11 @@ threshold alone, as in the paper (recorded clouds carry no scan fit).
 Two recordings are read: ROS bags (see :func:`maprecog.io.amcl_run.read_amcl_run`)
 and the folder layout of the paper's authors: per map, ``particles_<k>.csv``
 (rows x, y, z, qx, qy, qz, qw), ``covariance_<k>.csv`` (6 x 6 over x, y, z,
-roll, pitch, yaw) and ``pose_<k>.csv``.
+roll, pitch, yaw) and ``pose_<k>.csv``. Each must be a regular file (never a
+FIFO or a device) with lines of at most MAX_LINE_BYTES and at most
+PARTICLE_LIMIT rows; every value must be finite and within bounds: positions
+within MAX_POSITION, quaternions of unit length (QUATERNION_TOLERANCE),
+covariance entries within MAX_VARIANCE.
 """
 
 from __future__ import annotations
@@ -18,18 +22,25 @@ from __future__ import annotations
 import math
 import os
 import re
+import stat
+from array import array
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
 from maprecog.belief import BeliefTracker, map_step
-from maprecog.config import BeliefParams, RunParams
+from maprecog.config import PARTICLE_LIMIT, BeliefParams, RunParams
 from maprecog.errors import MaprecogError, ScanLogError
-from maprecog.grid import OccupancyGrid
+from maprecog.grid import MAX_VARIANCE, QUATERNION_TOLERANCE, OccupancyGrid
 from maprecog.kernels.field import count_not_free
 from maprecog.results import Recognition, StepRecord
+from maprecog.scans import MAX_POSITION, MAX_YAW
+
+MAX_LINE_BYTES = 8192
+"""Longest line of a recorded run's CSV file (a row is 7 numbers, a covariance 36)."""
 
 _PARTICLES = re.compile(r"particles_(\d+)\.csv")
 # Covariance rows/columns of x, y and yaw in ROS's 6 x 6 (x, y, z, roll, pitch, yaw).
@@ -52,35 +63,171 @@ def yaw_of(qx, qy, qz, qw) -> np.ndarray:
     return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
-def _numbers(path: Path, columns: int | None = None) -> np.ndarray:
-    """A CSV (or whitespace-separated) file of numbers as a 2-D array; a header line is skipped."""
-    rows = []
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except UnicodeDecodeError:
-        raise ScanLogError("is not a text file of numbers", path=path) from None
-    for number, line in enumerate(lines, start=1):
-        text = line.strip()
-        if not text or text.startswith("#"):
-            continue
-        fields = [f for f in re.split(r"[,\s]+", text) if f]
-        try:
-            rows.append([float(f) for f in fields])
-        except ValueError:
-            if not rows and number == 1:
-                continue  # a header
-            raise ScanLogError(
-                f"has a field that is not a number: {text!r}", path=path, line=number
-            ) from None
-        if columns is not None and len(rows[-1]) != columns:
-            raise ScanLogError(
-                f"row has {len(rows[-1])} values, expected {columns}", path=path, line=number
-            )
-        if not all(math.isfinite(v) for v in rows[-1]):
-            raise ScanLogError("has a NaN or infinite value", path=path, line=number)
-    if not rows:
+@dataclass(frozen=True)
+class _Numbers:
+    """The rows of numbers of one file, and the line each row came from."""
+
+    values: np.ndarray  # (rows, columns) float64
+    lines: np.ndarray  # (rows,) 1-based line numbers
+
+
+def _numbers(path: Path, columns: int | None = None) -> _Numbers:
+    """A CSV (or whitespace-separated) file of finite numbers; a header line is skipped.
+
+    Every row has ``columns`` values when given, else as many as the first.
+    """
+    values: array = array("d")
+    lines: array = array("q")
+    width = columns
+    with _open_run_file(path) as handle:
+        for number, text in _text_lines(handle, path):
+            if not text or text.startswith("#"):
+                continue
+            row = _row(text, number, path, header_allowed=not lines and number == 1)
+            if row is None:
+                continue
+            width = len(row) if width is None else width
+            if len(row) != width:
+                raise ScanLogError(
+                    f"row has {len(row)} values, expected {width}", path=path, line=number
+                )
+            if len(lines) == PARTICLE_LIMIT:
+                raise ScanLogError(
+                    f"has more than {PARTICLE_LIMIT} rows, the most particles a cloud may have",
+                    path=path,
+                    line=number,
+                )
+            values.extend(row)
+            lines.append(number)
+    if not lines:
         raise ScanLogError("holds no numbers", path=path)
-    return np.array(rows, dtype=np.float64)
+    return _Numbers(
+        np.frombuffer(values, dtype=np.float64).reshape(len(lines), width), np.array(lines)
+    )
+
+
+def _open_run_file(path: Path) -> BinaryIO:
+    """``path`` opened for reading if it is a regular file; a FIFO is never opened to block."""
+    try:
+        kind = _file_kind(os.stat(path).st_mode)
+        if kind is None:
+            descriptor = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+            kind = _file_kind(os.fstat(descriptor).st_mode)
+            if kind is None:
+                os.set_blocking(descriptor, True)
+                return os.fdopen(descriptor, "rb")
+            os.close(descriptor)
+    except OSError as err:
+        raise ScanLogError(f"cannot be read ({err.strerror})", path=path) from None
+    raise ScanLogError(f"is {kind}, not a regular file of numbers", path=path)
+
+
+def _file_kind(mode: int) -> str | None:
+    """What a file mode names, or None for a regular file."""
+    kinds = (
+        (stat.S_ISREG, None),
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    )
+    return next((kind for test, kind in kinds if test(mode)), "not a regular file")
+
+
+def _text_lines(handle: BinaryIO, path: Path) -> Iterator[tuple[int, str]]:
+    """(1-based line number, stripped text) of each line, none longer than MAX_LINE_BYTES."""
+    number = 0
+    while line := handle.readline(MAX_LINE_BYTES + 1):
+        number += 1
+        if len(line) > MAX_LINE_BYTES:
+            raise ScanLogError(
+                f"line is longer than {MAX_LINE_BYTES} bytes; a row holds a few numbers",
+                path=path,
+                line=number,
+            )
+        try:
+            yield number, line.decode("utf-8").strip()
+        except UnicodeDecodeError:
+            raise ScanLogError("is not a text file of numbers", path=path, line=number) from None
+
+
+def _row(text: str, number: int, path: Path, header_allowed: bool) -> list[float] | None:
+    """The finite numbers of one line; None for a header line (only where one is allowed)."""
+    fields = [f for f in re.split(r"[,\s]+", text) if f]
+    try:
+        row = [float(f) for f in fields]
+    except ValueError:
+        if header_allowed:
+            return None
+        raise ScanLogError(
+            f"has a field that is not a number: {text[:60]!r}", path=path, line=number
+        ) from None
+    if not all(math.isfinite(v) for v in row):
+        raise ScanLogError("has a NaN or infinite value", path=path, line=number)
+    return row
+
+
+def _check_bounds(numbers: _Numbers, columns: slice, bound: float, what: str, path: Path) -> None:
+    """Every value in ``columns`` within ±``bound``; else the first row beyond, by its line."""
+    beyond = np.flatnonzero(np.any(np.abs(numbers.values[:, columns]) > bound, axis=1))
+    if beyond.size:
+        raise ScanLogError(
+            f"{what} beyond ±{bound:g}: {numbers.values[beyond[0], columns].tolist()}",
+            path=path,
+            line=int(numbers.lines[beyond[0]]),
+        )
+
+
+def _check_quaternions(numbers: _Numbers, columns: slice, path: Path) -> None:
+    """Each row's quaternion (qx, qy, qz, qw) has unit length within QUATERNION_TOLERANCE."""
+    squared = np.sum(numbers.values[:, columns] ** 2, axis=1)
+    bad = np.flatnonzero(~(np.abs(squared - 1.0) <= QUATERNION_TOLERANCE))
+    if bad.size:
+        raise ScanLogError(
+            f"quaternion {numbers.values[bad[0], columns].tolist()} is not a rotation: its "
+            f"length is {math.sqrt(squared[bad[0]]):g}, not 1",
+            path=path,
+            line=int(numbers.lines[bad[0]]),
+        )
+
+
+def _read_particles(path: Path) -> np.ndarray:
+    """(N, 3) x, y, yaw of a particles_<k>.csv (rows x, y, z, qx, qy, qz, qw)."""
+    cloud = _numbers(path, 7)
+    _check_bounds(cloud, slice(0, 3), MAX_POSITION, "particle position (m)", path)
+    _check_quaternions(cloud, slice(3, 7), path)
+    rows = cloud.values
+    yaw = yaw_of(rows[:, 3], rows[:, 4], rows[:, 5], rows[:, 6])
+    return np.column_stack((rows[:, 0], rows[:, 1], yaw))
+
+
+def _read_covariance(path: Path) -> np.ndarray:
+    """The 6 x 6 covariance of a covariance_<k>.csv."""
+    numbers = _numbers(path)
+    if numbers.values.size != 36:
+        raise ScanLogError(
+            f"holds {numbers.values.size} numbers, a 6 x 6 covariance has 36", path=path
+        )
+    _check_bounds(numbers, slice(None), MAX_VARIANCE, "covariance entry", path)
+    return numbers.values.reshape(6, 6)
+
+
+def _read_pose(path: Path) -> tuple[float, float, float]:
+    """The pose of a pose_<k>.csv: x, y, z, qx, qy, qz, qw (7 or more numbers) or x, y, yaw."""
+    numbers = _numbers(path)
+    p = numbers.values.ravel()
+    if p.size < 3:
+        raise ScanLogError(
+            f"holds {p.size} numbers; a pose is x, y, yaw or x, y, z, qx, qy, qz, qw", path=path
+        )
+    whole = _Numbers(p.reshape(1, -1), numbers.lines[:1])
+    _check_bounds(whole, slice(0, 2), MAX_POSITION, "pose position (m)", path)
+    if p.size >= 7:
+        _check_quaternions(whole, slice(3, 7), path)
+        return (p[0], p[1], float(yaw_of(p[3], p[4], p[5], p[6])))
+    _check_bounds(whole, slice(2, 3), MAX_YAW, "pose yaw (rad)", path)
+    return (p[0], p[1], p[2])
 
 
 def read_authors_folder(folder: str | os.PathLike[str]) -> Iterator[RecordedUpdate]:
@@ -92,30 +239,15 @@ def read_authors_folder(folder: str | os.PathLike[str]) -> Iterator[RecordedUpda
     if not steps:
         raise ScanLogError("holds no particles_<k>.csv files", path=folder)
     for k in steps:
-        cloud = _numbers(folder / f"particles_{k}.csv", 7)
+        particles = _read_particles(folder / f"particles_{k}.csv")
         cov_path = folder / f"covariance_{k}.csv"
-        if not cov_path.is_file():
+        if not cov_path.exists():
             raise ScanLogError(f"particles_{k}.csv has no covariance_{k}.csv", path=folder)
-        cov = _numbers(cov_path)
-        if cov.size != 36:
-            raise ScanLogError(
-                f"holds {cov.size} numbers, a 6 x 6 covariance has 36", path=cov_path
-            )
-        pose = None
+        covariance = _read_covariance(cov_path)
         pose_path = folder / f"pose_{k}.csv"
-        if pose_path.is_file():
-            p = _numbers(pose_path).ravel()
-            if p.size >= 7:
-                pose = (p[0], p[1], float(yaw_of(p[3], p[4], p[5], p[6])))
-            elif p.size >= 3:
-                pose = (p[0], p[1], p[2])
-        yaw = yaw_of(cloud[:, 3], cloud[:, 4], cloud[:, 5], cloud[:, 6])
+        pose = _read_pose(pose_path) if pose_path.exists() else None
         yield RecordedUpdate(
-            step=k,
-            stamp=float(k),
-            particles=np.column_stack((cloud[:, 0], cloud[:, 1], yaw)),
-            covariance=cov.reshape(6, 6),
-            pose=pose,
+            step=k, stamp=float(k), particles=particles, covariance=covariance, pose=pose
         )
 
 

@@ -2,7 +2,10 @@
 
 AMCL publishes, per filter update, its particles (nav2_msgs/ParticleCloud, or
 geometry_msgs/PoseArray as ROS 1's amcl does) and its pose estimate with
-covariance (geometry_msgs/PoseWithCovarianceStamped on /amcl_pose).
+covariance (geometry_msgs/PoseWithCovarianceStamped on /amcl_pose). Every
+message is checked as it is read (:func:`maprecog.io.bagfiles.message_problem`):
+a cloud has 1 to PARTICLE_LIMIT particles with finite positions, unit
+quaternions and weights >= 0, a covariance is finite and within MAX_VARIANCE.
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ from maprecog.io.bagfiles import (
 
 MAX_PENDING_CLOUDS = 100
 """Particle clouds kept while waiting for a later pose; beyond this the oldest is paired at once."""
+MAX_PENDING_PARTICLES = 4_000_000
+"""Particles of all waiting clouds (about 130 MB); beyond this the oldest is paired at once."""
 
 
 @dataclass(frozen=True)
@@ -61,7 +66,7 @@ def read_amcl_run(
     ``pose_topic`` stamped at or before it (nav2 stamps the cloud after the pose
     of the same update); clouds older than the first pose are skipped. A cloud
     waits for a later pose (the same update's may come next) while fewer than
-    ``MAX_PENDING_CLOUDS`` clouds wait.
+    ``MAX_PENDING_CLOUDS`` clouds, of ``MAX_PENDING_PARTICLES`` particles in all, wait.
     """
     path = bag_path(source)
     with open_bag(path) as reader:
@@ -81,19 +86,25 @@ def read_amcl_run(
                 path=path,
             )
         pending: deque[tuple[int, np.ndarray, np.ndarray | None]] = deque()
+        pending_particles = 0
         poses: deque[tuple[int, np.ndarray]] = deque(maxlen=MAX_PENDING_CLOUDS)
         connections = cloud_connections + pose_connections
         for connection, message in messages(reader, connections, path):
             stamp = stamp_ns(message.header.stamp)
             if connection.topic == cloud_topic:
                 pending.append((stamp, *_cloud(message)))
+                pending_particles += len(pending[-1][1])
             elif not poses or stamp >= poses[-1][0]:
                 covariance = np.array(message.pose.covariance, dtype=np.float64).reshape(6, 6)
                 poses.append((stamp, covariance))
             while pending and (
-                (poses and pending[0][0] <= poses[-1][0]) or len(pending) > MAX_PENDING_CLOUDS
+                (poses and pending[0][0] <= poses[-1][0])
+                or len(pending) > MAX_PENDING_CLOUDS
+                or pending_particles > MAX_PENDING_PARTICLES
             ):
-                sample = _paired(pending.popleft(), poses)
+                cloud = pending.popleft()
+                pending_particles -= len(cloud[1])
+                sample = _paired(cloud, poses)
                 if sample is not None:
                     yield sample
         if not poses:

@@ -2,6 +2,9 @@
 
 ROS 1 ``.bag`` files or ROS 2 bag folders (sqlite3 or mcap storage), written
 with ``rosbags``; a bag is built in a temporary sibling and renamed into place.
+Every message is checked as the readers check it
+(:func:`maprecog.io.bagfiles.message_problem`) before it is written, so a bag
+written here is one the readers accept; a bad value leaves no bag behind.
 """
 
 from __future__ import annotations
@@ -39,6 +42,8 @@ from maprecog.io.bagfiles import (
     TF_STATIC_TOPIC,
     TF_TOPIC,
     bag_typestore,
+    message_problem,
+    message_where,
 )
 
 if TYPE_CHECKING:
@@ -51,6 +56,8 @@ if TYPE_CHECKING:
 ROS2_STORAGES = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
 PARTICLE_TOPICS = {"ParticleCloud": "/particle_cloud", "PoseArray": "/particlecloud"}
 AMCL_FRAME = "map"
+MAX_ROS_SECONDS = 2**31 - 1
+"""Latest stamp (s) a bag holds: ROS time's seconds are a 32-bit integer (January 2038)."""
 
 
 def write_rosbag(
@@ -145,8 +152,10 @@ def write_amcl_run(
 
 
 def _ns_from_seconds(stamp: float, path: str | os.PathLike[str]) -> int:
-    if not (math.isfinite(stamp) and stamp >= 0.0):
-        raise ScanLogError(f"stamp {stamp!r} cannot be a ROS time (finite, >= 0)", path=path)
+    if not (math.isfinite(stamp) and 0.0 <= stamp <= MAX_ROS_SECONDS):
+        raise ScanLogError(
+            f"stamp {stamp!r} cannot be a ROS time (0 to {MAX_ROS_SECONDS} s)", path=path
+        )
     seconds = math.floor(stamp)
     return seconds * 1_000_000_000 + round((stamp - seconds) * 1e9)
 
@@ -173,7 +182,7 @@ def _bag_writer(path: str | os.PathLike[str], version: int, storage: str) -> Ite
         )
     try:
         writer.open()
-        yield _BagOut(writer, bag_typestore(version), version)
+        yield _BagOut(writer, bag_typestore(version), version, path)
         writer.close()
         os.replace(built, target)
     except BaseException:
@@ -187,11 +196,19 @@ def _bag_writer(path: str | os.PathLike[str], version: int, storage: str) -> Ite
 class _BagOut:
     """Message building and writing for one open rosbags writer."""
 
-    def __init__(self, writer: Writer1 | Writer2, typestore: Typestore, version: int) -> None:
+    def __init__(
+        self,
+        writer: Writer1 | Writer2,
+        typestore: Typestore,
+        version: int,
+        path: str | os.PathLike[str],
+    ) -> None:
         self.writer = writer
         self.typestore = typestore
         self.types = typestore.types
         self.ros1 = version == 1
+        self.path = path
+        self.counts: dict[str, int] = {}
 
     def add(self, topic: str, msgtype: str, *, latched: bool = False) -> Connection:
         if self.ros1:
@@ -203,6 +220,12 @@ class _BagOut:
         )
 
     def write(self, connection: Connection, stamp: int, message: object) -> None:
+        """Serialize and write ``message``, unless it holds a value the readers refuse."""
+        index = self.counts[connection.topic] = self.counts.get(connection.topic, 0) + 1
+        problem = message_problem(connection.msgtype, message)
+        if problem is not None:
+            where = message_where(connection.topic, index)
+            raise ScanLogError(f"{where} cannot be written: {problem}", path=self.path)
         if self.ros1:
             data = self.typestore.serialize_ros1(message, connection.msgtype)
         else:

@@ -16,28 +16,38 @@ The rules follow ``nav2_map_server/src/map_io.cpp`` (``loadMapYaml``,
   ``rint((occ - free) / (occupied - free) * 100)``.
 - raw: ``round(shade * 255)`` (``negate`` and alpha ignored); 0..100 kept, else -1.
 
-Beyond nav2 (which would load them and misbehave), a non-positive or non-finite
-resolution, a non-finite origin and thresholds outside ``0 <= free < occupied <= 1``
-are rejected. PGM (P2/P5, 8 or 16 bit, any maxval) is parsed here for exact
+Beyond nav2 (which would load them and misbehave), these are rejected: a
+resolution outside MIN_RESOLUTION..MAX_RESOLUTION, an origin beyond
+:data:`~maprecog.scans.MAX_POSITION` or with a yaw of more than a turn,
+thresholds outside ``0 <= free < occupied <= 1``, ``negate`` other than 0 or 1,
+an image that is not a regular file, and a map that would need more than
+MAX_MAP_BYTES of memory (judged from the image header, before decoding). The
+YAML goes through :func:`~maprecog.io.yamlfile.load_yaml` (no aliases, no
+repeated keys). PGM (P2/P5, 8 or 16 bit, any maxval) is parsed here for exact
 control; every other format goes through Pillow.
 """
 
 from __future__ import annotations
 
-import io
 import math
 import os
+import re
+import stat
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 import yaml
 from PIL import Image, UnidentifiedImageError
 
 from maprecog.errors import ConfigError, MapError
-from maprecog.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from maprecog.grid import FILTER_BYTES_PER_CELL, FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from maprecog.io.atomic import atomic_write
+from maprecog.io.yamlfile import MAX_YAML_BYTES, load_yaml
+from maprecog.scans import MAX_POSITION
 
 MODES = ("trinary", "scale", "raw")
 REQUIRED_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
@@ -66,6 +76,31 @@ _IMAGE_SIGNATURES = (
     (b"MM\x00*", "TIFF"),
 )
 _MAX_HEADER_DIGITS = 9
+
+MIN_RESOLUTION = 1e-6
+"""Finest cell (m): a micrometre, far below any robot's map; 1 / resolution stays small."""
+MAX_RESOLUTION = 1000.0
+"""Coarsest cell (m): a kilometre."""
+MAX_ORIGIN_YAW = math.tau
+"""Largest |yaw| (rad) of the origin: one turn; a larger yaw is degrees or a typo."""
+
+MAX_MAP_BYTES = 2_000_000_000
+"""Most memory one map may need: its file, its decoding and the filter's tables.
+
+About 74 M cells of an 8-bit PGM (8,600 x 8,600 cells), ten times the largest
+Radish map. A larger map is refused from its image header, before it is decoded.
+"""
+# Bytes per cell that decoding takes beyond the file's own bytes, by how the image is decoded:
+# binary PGM: the int8 cells and their flipped copy; plain PGM: a Python token and int per
+# sample; Pillow grey: its raster, the array copy and the cells; 16-bit: an int64 copy on
+# top; colour or alpha: the float64 shade arithmetic of _classify_pixels.
+_PGM_DECODE_BYTES = 2
+_PLAIN_PGM_DECODE_BYTES = 100
+_GREY_DECODE_BYTES = 4
+_WIDE_GREY_DECODE_BYTES = 16
+_COLOUR_DECODE_BYTES = 48
+_PGM_HEADER_PROBE = 1 << 16  # bytes read to find a PGM header before deciding to read the rest
+_SHOWN_CHARS = 60  # longest YAML value quoted in a message
 
 PathArg = str | os.PathLike[str]
 
@@ -108,8 +143,14 @@ def read_map(yaml_path: PathArg) -> OccupancyGrid:
     """Load a map_server map, named by :func:`map_name`."""
     yaml_path = Path(yaml_path)
     meta = _read_metadata(yaml_path)
-    pixels = _read_image(meta, yaml_path)
-    cells = _classify(pixels, meta)
+    try:
+        cells = _classify(_read_image(meta, yaml_path), meta)
+    except MemoryError:
+        raise MapError(
+            "there is not enough memory to load this map's image; crop the map or save it at "
+            "a coarser resolution",
+            path=meta.image,
+        ) from None
     return OccupancyGrid(
         name=map_name(yaml_path),
         cells=np.ascontiguousarray(cells[::-1]),
@@ -179,10 +220,11 @@ def write_map(grid: OccupancyGrid, yaml_path: PathArg, mode: str = "trinary") ->
             path=yaml_path,
         )
     numbers = [float(grid.resolution), *map(float, grid.origin)]
-    if len(numbers) != 4 or not all(map(math.isfinite, numbers)) or numbers[0] <= 0:
+    if len(numbers) != 4 or not _resolution_fits(numbers[0]) or not _origin_fits(numbers[1:]):
         raise MapError(
-            f"grid '{grid.name}' needs a positive resolution and a finite (x, y, yaw) origin, "
-            f"not {grid.resolution!r} and {grid.origin!r}",
+            f"grid '{grid.name}' needs a positive resolution ({MIN_RESOLUTION:g} to "
+            f"{MAX_RESOLUTION:g} m) and a finite (x, y, yaw) origin (x and y within "
+            f"±{MAX_POSITION:,.0f} m, yaw within ±2π), not {grid.resolution!r} and {grid.origin!r}",
             path=yaml_path,
         )
     image_path = yaml_path.with_name(yaml_path.stem + ".pgm")
@@ -236,13 +278,15 @@ def _read_metadata(yaml_path: Path) -> _Metadata:
     image = document["image"]
     if not isinstance(image, str) or not image.strip():
         raise fail("'image' must be the image file name, e.g. 'image: map.pgm'", "image")
+    if "\0" in image:
+        raise fail("'image' contains a NUL character; give the image file name", "image")
     image_path = Path(image) if os.path.isabs(image) else yaml_path.parent / image
 
     resolution = _as_float(document["resolution"])
-    if resolution is None or not math.isfinite(resolution) or resolution <= 0:
+    if resolution is None or not _resolution_fits(resolution):
         raise fail(
-            f"'resolution' must be a positive number of metres per cell, "
-            f"not {document['resolution']!r}",
+            f"'resolution' must be a positive number of metres per cell, from "
+            f"{MIN_RESOLUTION:g} to {MAX_RESOLUTION:g}, not {_shown(document['resolution'])}",
             "resolution",
         )
 
@@ -251,21 +295,27 @@ def _read_metadata(yaml_path: Path) -> _Metadata:
     if len(origin_values) != 3 or any(v is None or not math.isfinite(v) for v in origin_values):
         raise fail(
             f"'origin' must be 3 finite numbers [x, y, yaw], e.g. [-10.0, -5.0, 0.0], "
-            f"not {origin!r}",
+            f"not {_shown(origin)}",
+            "origin",
+        )
+    if not _origin_fits(origin_values):
+        raise fail(
+            f"'origin' must be 3 finite numbers [x, y, yaw] with x and y within "
+            f"±{MAX_POSITION:,.0f} m and yaw in radians within ±2π, not {_shown(origin)}",
             "origin",
         )
 
-    negate = document["negate"]
-    if isinstance(negate, str) and negate.strip().lstrip("+-").isdigit():
-        negate = int(negate)
-    if not isinstance(negate, (bool, int)):
-        raise fail(f"'negate' must be 0 or 1, not {negate!r}", "negate")
+    negate = _as_negate(document["negate"])
+    if negate is None:
+        raise fail(f"'negate' must be 0 or 1, not {_shown(document['negate'])}", "negate")
 
     thresholds = {}
     for key in ("occupied_thresh", "free_thresh"):
         value = _as_float(document[key])
         if value is None or not math.isfinite(value):
-            raise fail(f"'{key}' must be a number between 0 and 1, not {document[key]!r}", key)
+            raise fail(
+                f"'{key}' must be a number between 0 and 1, not {_shown(document[key])}", key
+            )
         thresholds[key] = value
     occupied, free = thresholds["occupied_thresh"], thresholds["free_thresh"]
     if not 0.0 <= free < occupied <= 1.0:
@@ -277,53 +327,34 @@ def _read_metadata(yaml_path: Path) -> _Metadata:
 
     mode = document.get("mode", "trinary")
     if not isinstance(mode, str) or mode.lower() not in MODES:
-        raise fail(f"'mode' must be one of {', '.join(MODES)}, not {mode!r}", "mode")
+        raise fail(f"'mode' must be one of {', '.join(MODES)}, not {_shown(mode)}", "mode")
 
     return _Metadata(
         image=image_path,
         image_line=key_lines.get("image"),
         resolution=resolution,
         origin=(origin_values[0], origin_values[1], origin_values[2]),
-        negate=bool(negate),
+        negate=negate,
         occupied_thresh=occupied,
         free_thresh=free,
         mode=mode.lower(),
     )
 
 
+def _resolution_fits(resolution: float) -> bool:
+    """Within MIN_RESOLUTION..MAX_RESOLUTION (so positive and finite in float32 too)."""
+    return MIN_RESOLUTION <= resolution <= MAX_RESOLUTION
+
+
+def _origin_fits(origin: list[float]) -> bool:
+    """x and y within MAX_POSITION, yaw within MAX_ORIGIN_YAW (NaN fails every test)."""
+    x, y, yaw = origin
+    return abs(x) <= MAX_POSITION and abs(y) <= MAX_POSITION and abs(yaw) <= MAX_ORIGIN_YAW
+
+
 def _load_yaml(yaml_path: Path) -> tuple[dict, dict[str, int]]:
-    """Safe-load the YAML mapping and the 1-based line of each top-level key."""
-    try:
-        data = yaml_path.read_bytes()
-    except FileNotFoundError as err:
-        raise MapError("map YAML file not found; check the path", path=yaml_path) from err
-    except IsADirectoryError as err:
-        raise MapError("is a folder, not a map YAML file", path=yaml_path) from err
-    except OSError as err:
-        raise MapError(f"cannot read map YAML file ({err.strerror})", path=yaml_path) from err
-
-    loader = None
-    try:
-        loader = yaml.SafeLoader(data)
-        node = loader.get_single_node()
-        document = loader.construct_document(node) if node is not None else None
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None) or getattr(err, "context_mark", None)
-        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise MapError(
-            f"is not valid YAML ({problem}); fix the syntax of the map file",
-            path=yaml_path,
-            line=None if mark is None else mark.line + 1,
-        ) from err
-    except (ValueError, TypeError, OverflowError, RecursionError) as err:
-        raise MapError(
-            f"is not a usable YAML file ({err}); fix the value it complains about",
-            path=yaml_path,
-        ) from err
-    finally:
-        if loader is not None:
-            loader.dispose()
-
+    """The YAML mapping, checked by load_yaml, and the 1-based line of each top-level key."""
+    document, root = load_yaml(_read_yaml_bytes(yaml_path), yaml_path, MapError)
     if document is None:
         raise MapError(
             "map YAML file is empty; it needs image, resolution, origin, negate, "
@@ -338,10 +369,35 @@ def _load_yaml(yaml_path: Path) -> tuple[dict, dict[str, int]]:
         )
     key_lines = {
         key.value: key.start_mark.line + 1
-        for key, _ in node.value
+        for key, _ in root.value
         if isinstance(key, yaml.ScalarNode)
     }
     return document, key_lines
+
+
+def _read_yaml_bytes(yaml_path: Path) -> bytes:
+    """The YAML file's bytes: a regular file of at most MAX_YAML_BYTES, never a FIFO or device."""
+    try:
+        with _open_regular_file(yaml_path) as handle:
+            size = os.fstat(handle.fileno()).st_size
+            if size > MAX_YAML_BYTES:
+                raise MapError(
+                    f"is {size} bytes, more than a map YAML file may be ({MAX_YAML_BYTES}); "
+                    "give the map's .yaml file, not its image",
+                    path=yaml_path,
+                )
+            return handle.read(MAX_YAML_BYTES + 1)
+    except FileNotFoundError as err:
+        raise MapError("map YAML file not found; check the path", path=yaml_path) from err
+    except _NotARegularFile as err:
+        if err.kind == _FOLDER:
+            raise MapError("is a folder, not a map YAML file", path=yaml_path) from None
+        raise MapError(
+            f"is {err.kind}, not a map YAML file; give the path of the map's .yaml file",
+            path=yaml_path,
+        ) from None
+    except (OSError, ValueError) as err:
+        raise MapError(f"cannot read map YAML file ({_reason(err)})", path=yaml_path) from err
 
 
 def _as_float(value: object) -> float | None:
@@ -354,27 +410,104 @@ def _as_float(value: object) -> float | None:
         return None
 
 
+def _as_negate(value: object) -> bool | None:
+    """``negate`` as a bool: 0 or 1 (also as text) or a YAML boolean; None for anything else."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, str) and value.strip().lstrip("+") in ("0", "1"):
+        value = int(value)
+    if isinstance(value, int) and value in (0, 1):
+        return bool(value)
+    return None
+
+
+def _shown(value: object) -> str:
+    """A YAML value as the user wrote it (numbers unquoted), cut to fit a one-line message."""
+    if isinstance(value, list):
+        text = "[" + ", ".join(map(_shown_scalar, value)) + "]"
+    else:
+        text = _shown_scalar(value)
+    return text if len(text) <= _SHOWN_CHARS else text[: _SHOWN_CHARS - 3] + "..."
+
+
+def _shown_scalar(value: object) -> str:
+    if isinstance(value, str) and _as_float(value) is not None:
+        return value
+    return repr(value)
+
+
+# --- files -------------------------------------------------------------------------------------
+
+_FOLDER = "a folder"
+
+
+class _NotARegularFile(Exception):
+    """The path names something that is not a regular file; ``kind`` says what it is."""
+
+    def __init__(self, kind: str) -> None:
+        super().__init__(kind)
+        self.kind = kind
+
+
+def _open_regular_file(path: Path) -> BinaryIO:
+    """``path`` opened for binary reading, if it is a regular file (symbolic links followed).
+
+    The file is opened without blocking and checked again once open, so a FIFO
+    never hangs the reader, even one put in place between the two checks.
+    Raises OSError (missing, no access) or _NotARegularFile.
+    """
+    _require_regular(os.stat(path).st_mode)
+    descriptor = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    try:
+        _require_regular(os.fstat(descriptor).st_mode)
+        os.set_blocking(descriptor, True)
+        return os.fdopen(descriptor, "rb")
+    except BaseException:
+        os.close(descriptor)
+        raise
+
+
+def _require_regular(mode: int) -> None:
+    if stat.S_ISREG(mode):
+        return
+    kinds = (
+        (stat.S_ISDIR, _FOLDER),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    )
+    raise _NotARegularFile(next((kind for test, kind in kinds if test(mode)), "not a file"))
+
+
+def _reason(err: Exception) -> str:
+    """The operating system's words for an OSError (or the text of a ValueError)."""
+    return getattr(err, "strerror", None) or str(err)
+
+
 # --- images ------------------------------------------------------------------------------------
 
 
 def _read_image(meta: _Metadata, yaml_path: Path) -> _Pixels:
-    """Decode the image the YAML names: own PGM parser for P2/P5, Pillow for the rest."""
+    """Decode the image the YAML names: own PGM parser for P2/P5, Pillow for the rest.
+
+    The image's size is read from its header first: a map that would need more
+    than MAX_MAP_BYTES is refused before its pixels are decoded.
+    """
     path = meta.image
-    if not path.is_file():
-        raise MapError(
-            f"image file '{path}' not found; 'image' is taken relative to the YAML file's "
-            "folder unless it is an absolute path",
-            path=yaml_path,
-            line=meta.image_line,
-        )
-    try:
-        data = path.read_bytes()
-    except OSError as err:
-        raise MapError(f"cannot read map image ({err.strerror})", path=path) from err
-    if data[:2] in (b"P2", b"P5"):
-        pixels = _parse_pgm(data, path)
-    else:
-        pixels = _decode_with_pillow(data, path)
+    with _open_image(meta, yaml_path) as handle:
+        file_bytes = os.fstat(handle.fileno()).st_size
+        if file_bytes > MAX_MAP_BYTES:
+            raise MapError(
+                f"is {file_bytes / 1e9:.1f} GB, more than a map may take in memory "
+                f"({MAX_MAP_BYTES / 1e9:g} GB); crop the map or save it at a coarser resolution",
+                path=path,
+            )
+        head = _read_from(handle, _PGM_HEADER_PROBE, path)
+        if head[:2] in (b"P2", b"P5"):
+            pixels = _read_pgm(handle, head, file_bytes, path)
+        else:
+            pixels = _decode_with_pillow(handle, head, file_bytes, path)
     height, width = pixels.color.shape[:2]
     if width == 0 or height == 0:
         raise MapError(
@@ -383,24 +516,106 @@ def _read_image(meta: _Metadata, yaml_path: Path) -> _Pixels:
     return pixels
 
 
-def _parse_pgm(data: bytes, path: Path) -> _Pixels:
-    """Netpbm grey map, plain (P2) or binary (P5), maxval 1..65535 (two bytes big-endian > 255)."""
-    width, height, maxval, raster_start = _pgm_header(data, path)
+def _open_image(meta: _Metadata, yaml_path: Path) -> BinaryIO:
+    """The image file opened for reading; a MapError at the YAML's image line if it cannot be."""
+    path = meta.image
+
+    def fail(message: str) -> MapError:
+        return MapError(message, path=yaml_path, line=meta.image_line)
+
+    if os.path.realpath(path) == os.path.realpath(yaml_path):
+        raise fail("'image' names this YAML file itself; point it at the map picture (map.pgm)")
+    try:
+        return _open_regular_file(path)
+    except FileNotFoundError:
+        raise fail(
+            f"image file '{path}' not found; 'image' is taken relative to the YAML file's "
+            "folder unless it is an absolute path"
+        ) from None
+    except _NotARegularFile as err:
+        raise fail(
+            f"image file '{path}'{_target(path)} is {err.kind}, not a regular file; point 'image' "
+            "at the map picture"
+        ) from None
+    except (OSError, ValueError) as err:
+        raise MapError(f"cannot read map image ({_reason(err)})", path=path) from err
+
+
+def _target(path: Path) -> str:
+    """The note naming the file ``path`` reaches through a link or "..", else ""."""
+    real = os.path.realpath(path)
+    indirect = path.is_absolute() or ".." in path.parts or real != os.path.abspath(path)
+    return f" (that is {real})" if indirect and real != str(path) else ""
+
+
+def _read_from(handle: BinaryIO, size: int, path: Path) -> bytes:
+    """Up to ``size`` bytes (all that is left for -1); a read failure is a MapError."""
+    try:
+        return handle.read(size)
+    except OSError as err:
+        raise MapError(f"cannot read map image ({_reason(err)})", path=path) from err
+
+
+def _check_memory(width: int, height: int, file_bytes: int, decode_bytes: int, path: Path) -> None:
+    """Refuse a map whose file, decoding and filter tables would need more than MAX_MAP_BYTES."""
+    cells = width * height
+    needed = file_bytes + cells * (decode_bytes + FILTER_BYTES_PER_CELL)
+    if needed > MAX_MAP_BYTES:
+        raise MapError(
+            f"a {width} x {height} map needs about {needed / 1e9:.1f} GB of memory for its "
+            f"{_cell_count(cells)} cells; the limit is {MAX_MAP_BYTES / 1e9:g} GB per map, "
+            "so crop the map or save it at a coarser resolution",
+            path=path,
+        )
+
+
+def _cell_count(cells: int) -> str:
+    return f"{cells / 1e6:,.0f} M" if cells >= 10_000_000 else f"{cells:,}"
+
+
+def _read_pgm(handle: BinaryIO, head: bytes, file_bytes: int, path: Path) -> _Pixels:
+    """A PGM starting with ``head``: its size checked against the file and the memory first.
+
+    A header longer than ``head`` (long comments) is read with the rest of the
+    file, which is no larger than MAX_MAP_BYTES.
+    """
+    try:
+        width, height, maxval, raster_start = _pgm_header(head, path, whole=len(head) >= file_bytes)
+    except _HeaderPastProbe:
+        head += _read_from(handle, -1, path)
+        width, height, maxval, raster_start = _pgm_header(head, path)
     if width == 0 or height == 0:
         raise MapError(
             f"image has no pixels ({width} x {height}); a map needs at least one cell", path=path
         )
+    if head[:2] == b"P5":
+        _check_raster_size(width, height, maxval, file_bytes - raster_start, path)
+        decode_bytes = _PGM_DECODE_BYTES
+    else:
+        decode_bytes = _PLAIN_PGM_DECODE_BYTES
+    _check_memory(width, height, file_bytes, decode_bytes, path)
+    return _parse_pgm(head + _read_from(handle, -1, path), path)
+
+
+def _check_raster_size(width: int, height: int, maxval: int, available: int, path: Path) -> None:
+    """A binary PGM's raster must hold width x height samples (1 byte, or 2 above maxval 255)."""
+    needed = width * height * (1 if maxval < 256 else 2)
+    if available < needed:
+        raise MapError(
+            f"PGM data is truncated: the header says {width} x {height} pixels "
+            f"({needed} bytes) but only {available} bytes follow; the file is cut off "
+            "or its header is wrong",
+            path=path,
+        )
+
+
+def _parse_pgm(data: bytes, path: Path) -> _Pixels:
+    """Netpbm grey map, plain (P2) or binary (P5), maxval 1..65535 (two bytes big-endian > 255)."""
+    width, height, maxval, raster_start = _pgm_header(data, path)
     count = width * height
     if data[:2] == b"P5":
         dtype = np.dtype(np.uint8) if maxval < 256 else np.dtype(">u2")
-        needed, available = count * dtype.itemsize, len(data) - raster_start
-        if available < needed:
-            raise MapError(
-                f"PGM data is truncated: the header says {width} x {height} pixels "
-                f"({needed} bytes) but only {available} bytes follow; the file is cut off "
-                "or its header is wrong",
-                path=path,
-            )
+        _check_raster_size(width, height, maxval, len(data) - raster_start, path)
         raster = np.frombuffer(data, dtype=dtype, count=count, offset=raster_start)
     else:
         raster = _plain_pgm_raster(data[raster_start:], count, width, height, path)
@@ -414,12 +629,18 @@ def _parse_pgm(data: bytes, path: Path) -> _Pixels:
     return _Pixels(color=raster, alpha=None, maxval=maxval)
 
 
-def _pgm_header(data: bytes, path: Path) -> tuple[int, int, int, int]:
-    """Width, height, maxval and the offset where the raster starts."""
+def _pgm_header(data: bytes, path: Path, whole: bool = True) -> tuple[int, int, int, int]:
+    """Width, height, maxval and the offset where the raster starts.
+
+    ``whole`` False: ``data`` is only the start of the file, so running out of
+    it raises _HeaderPastProbe rather than a MapError.
+    """
     numbers: list[int] = []
     pos = 2
     for label in ("width", "height", "maxval"):
         start = _skip_space_and_comments(data, pos)
+        if start >= len(data) and not whole:
+            raise _HeaderPastProbe
         if start == pos or start >= len(data):
             raise MapError(
                 f"PGM header is cut off or malformed before the {label}; expected "
@@ -443,6 +664,8 @@ def _pgm_header(data: bytes, path: Path) -> tuple[int, int, int, int]:
         raise MapError(f"PGM maxval must be 1..65535, not {maxval}; the file is damaged", path=path)
     if pos < len(data) and data[pos] == ord("#"):
         pos = _end_of_line(data, pos)
+    if pos >= len(data) and not whole:
+        raise _HeaderPastProbe
     if pos >= len(data) or data[pos] not in _PNM_SPACE:
         raise MapError(
             "PGM header must end with one whitespace character after maxval; "
@@ -450,6 +673,10 @@ def _pgm_header(data: bytes, path: Path) -> tuple[int, int, int, int]:
             path=path,
         )
     return width, height, maxval, pos + 1
+
+
+class _HeaderPastProbe(Exception):
+    """The PGM header goes on past the bytes read so far."""
 
 
 def _skip_space_and_comments(data: bytes, pos: int) -> int:
@@ -469,16 +696,22 @@ def _end_of_line(data: bytes, pos: int) -> int:
     return min(ends) if ends else len(data)
 
 
+_PGM_COMMENT = re.compile(rb"#[^\r\n]*")
+
+
 def _plain_pgm_raster(text: bytes, count: int, width: int, height: int, path: Path) -> np.ndarray:
-    """Whitespace-separated decimal samples of a P2 file (``#`` comments allowed)."""
-    tokens = [token for line in text.splitlines() for token in line.split(b"#", 1)[0].split()]
+    """Whitespace-separated decimal samples of a P2 file (``#`` comments allowed).
+
+    Only the first ``count`` samples are split off, so text after them costs
+    no memory.
+    """
+    tokens = _PGM_COMMENT.sub(b"", text).split(None, count)[:count]
     if len(tokens) < count:
         raise MapError(
             f"PGM data is truncated: the header says {width} x {height} = {count} pixels "
             f"but only {len(tokens)} values follow; the file is cut off or its header is wrong",
             path=path,
         )
-    tokens = tokens[:count]
     if not all(token.isdigit() and len(token) <= _MAX_HEADER_DIGITS for token in tokens):
         raise MapError(
             "plain PGM (P2) pixel values must be decimal integers up to maxval; "
@@ -488,15 +721,33 @@ def _plain_pgm_raster(text: bytes, count: int, width: int, height: int, path: Pa
     return np.array([int(token) for token in tokens], dtype=np.int64)
 
 
-def _decode_with_pillow(data: bytes, path: Path) -> _Pixels:
+def _decode_with_pillow(handle: BinaryIO, head: bytes, file_bytes: int, path: Path) -> _Pixels:
+    """Any image format Pillow knows; the size is checked from the header before decoding.
+
+    Pillow's own decompression-bomb warning is silenced (the memory check here
+    is stricter) and its error is reported like the check's.
+    """
     try:
-        with Image.open(io.BytesIO(data)) as image:
-            image.load()
-            return _pixels_from_pillow(image, path)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(handle) as image:
+                decode_bytes = _pillow_decode_bytes(image.mode)
+                _check_memory(image.width, image.height, file_bytes, decode_bytes, path)
+                image.load()
+                return _pixels_from_pillow(image, path)
     except MapError:
         raise
+    except Image.DecompressionBombError as err:
+        cells = _bomb_cells(err)
+        raise MapError(
+            f"the image has {_cell_count(cells)} pixels and would need over "
+            f"{(file_bytes + cells * (_GREY_DECODE_BYTES + FILTER_BYTES_PER_CELL)) / 1e9:.1f} GB "
+            f"of memory; the limit is {MAX_MAP_BYTES / 1e9:g} GB per map, so crop the map or "
+            "save it at a coarser resolution",
+            path=path,
+        ) from None
     except UnidentifiedImageError as err:
-        kind = next((name for magic, name in _IMAGE_SIGNATURES if data.startswith(magic)), None)
+        kind = next((name for magic, name in _IMAGE_SIGNATURES if head.startswith(magic)), None)
         if kind is not None:
             raise MapError(
                 f"{kind} file is damaged or cut off (its header cannot be read); export it again",
@@ -517,6 +768,21 @@ def _decode_with_pillow(data: bytes, path: Path) -> _Pixels:
             "or cut off, export it again",
             path=path,
         ) from err
+
+
+def _pillow_decode_bytes(mode: str) -> int:
+    """Bytes per cell that decoding a Pillow image of ``mode`` takes (see _pixels_from_pillow)."""
+    if mode in ("1", "L"):
+        return _GREY_DECODE_BYTES
+    if mode.startswith("I"):
+        return _WIDE_GREY_DECODE_BYTES
+    return _COLOUR_DECODE_BYTES
+
+
+def _bomb_cells(err: Exception) -> int:
+    """The pixel count in Pillow's DecompressionBombError, or just over its limit."""
+    found = re.search(r"\((\d+) pixels\)", str(err))
+    return int(found.group(1)) if found else 2 * (Image.MAX_IMAGE_PIXELS or 0) + 1
 
 
 def _pixels_from_pillow(image: Image.Image, path: Path) -> _Pixels:

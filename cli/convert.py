@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import click
-from maprecog_cli.common import reports_errors
+from maprecog_cli.common import refuse_overwriting_inputs, reports_errors, require_stdin
 from maprecog_cli.options import format_options, reader_options
 
 
@@ -32,6 +32,8 @@ def convert(source, scan_format, scan_topic, odom_topic, odom_frame, base_frame,
     from maprecog.io.csvlog import write_csv_log
     from maprecog.io.registry import open_scans
 
+    refuse_overwriting_inputs({"-o": output}, {"scan log given as IN": [source]})
+    require_stdin(source)
     scans = open_scans(
         source, scan_format, reader_options(scan_topic, odom_topic, odom_frame, base_frame)
     )

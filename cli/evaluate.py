@@ -8,7 +8,14 @@ import sys
 from pathlib import Path
 
 import click
-from maprecog_cli.common import DataError, reports_errors
+from maprecog_cli.common import (
+    DataError,
+    check_map_paths,
+    map_input_files,
+    refuse_overwriting_inputs,
+    reports_errors,
+    require_stdout,
+)
 from maprecog_cli.options import (
     amcl_options,
     belief_options,
@@ -22,6 +29,7 @@ from maprecog_cli.options import (
 from maprecog_cli.run import write_result
 
 from maprecog.config import LIKELIHOODS
+from maprecog.evaluate import MAX_WORKERS
 
 
 @click.command()
@@ -53,7 +61,7 @@ from maprecog.config import LIKELIHOODS
 @belief_options
 @click.option(
     "--workers",
-    type=click.IntRange(0),
+    type=click.IntRange(0, MAX_WORKERS),
     default=0,
     help="Logs run at once, in separate processes (0: one per core).",
 )
@@ -105,6 +113,9 @@ def evaluate(
     from maprecog.precompile import compile_kernels
     from maprecog.report import evaluation_to_dict, format_evaluation
 
+    check_map_paths(map_paths)
+    if output is None:
+        require_stdout()
     params = build_run_params(likelihood="evidence", **options)
     truth = {}
     for pair in truth_pairs:
@@ -113,6 +124,14 @@ def evaluate(
             raise DataError(f"--truth takes LOG=MAP, not {pair!r}")
         truth[log] = name
     logs = find_logs(scan_paths, known_extensions())
+    refuse_overwriting_inputs(
+        {"-o": output},
+        {
+            "scan log given with --scans": logs,
+            "map given with --maps": map_input_files(map_paths),
+            "params file given with --params": [options["params_file"]],
+        },
+    )
     variants = list(LIKELIHOODS) if likelihood == "all" else [likelihood]
     # The workers then load the kernels from numba's cache instead of each compiling them.
     compile_kernels(params.amcl.laser_model_type)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import signal
 import sys
 import threading
@@ -15,8 +16,39 @@ from maprecog.config import (
     GLOBAL_STARTS,
     LASER_MODELS,
     LIKELIHOODS,
+    MAX_BEAMS,
+    MAX_EXPLAINED_UPDATES,
+    MAX_LOG_PER_BEAM,
+    MAX_SEED,
+    MAX_THREADS,
     MOTION_MODELS,
+    PARTICLE_LIMIT,
 )
+
+FLOAT32_MAX = 3.4028234663852886e38  # the largest finite float32
+
+
+class FiniteFloat(click.FloatRange):
+    """A float within optional bounds that is finite, also in float32 (the kernels' precision).
+
+    click's FloatRange lets ``nan`` through (it fails no comparison) and ``inf``
+    when a side is unbounded. Without bounds the help shows it as a plain FLOAT.
+    """
+
+    def __init__(self, min=None, max=None, **open_ends) -> None:
+        super().__init__(min, max, **open_ends)
+        self.name = "float" if min is None and max is None else "float range"
+
+    def _describe_range(self) -> str:
+        return "" if self.min is None and self.max is None else super()._describe_range()
+
+    def convert(self, value, param, ctx):
+        number = super().convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        if abs(number) > FLOAT32_MAX:
+            self.fail(f"{value!r} is too large (a float32 ends at {FLOAT32_MAX:.3g})", param, ctx)
+        return number
 
 
 def _compose(*decorators):
@@ -132,20 +164,20 @@ amcl_options = _compose(
     ),
     click.option(
         "--max-particles",
-        type=click.IntRange(1),
+        type=click.IntRange(1, PARTICLE_LIMIT),
         default=None,
         help="Fewest particles of the KLD upper bound; bigger maps get more "
         "(particles_per_m2, up to search_max_particles after a search start).",
     ),
     click.option(
         "--min-particles",
-        type=click.IntRange(1),
+        type=click.IntRange(1, PARTICLE_LIMIT),
         default=None,
         help="KLD lower bound on the particle count.",
     ),
     click.option(
         "--max-beams",
-        type=click.IntRange(2),
+        type=click.IntRange(2, MAX_BEAMS),
         default=None,
         help="Beams used per scan (nav2 max_beams).",
     ),
@@ -164,14 +196,14 @@ amcl_options = _compose(
     ),
     click.option(
         "--seed",
-        type=click.IntRange(0),
+        type=click.IntRange(0, MAX_SEED),
         default=0,
         show_default=True,
         help="Seed of all random draws: the same seed gives the same JSON.",
     ),
     click.option(
         "--threads",
-        type=click.IntRange(0),
+        type=click.IntRange(0, MAX_THREADS),
         default=0,
         help="Threads that advance the maps' filters (0: one per core).",
     ),
@@ -195,7 +227,7 @@ belief_options = _compose(
     ),
     click.option(
         "--threshold",
-        type=click.FloatRange(0.5, 1.0, min_open=True),
+        type=FiniteFloat(0.5, 1.0, min_open=True),
         default=0.95,
         show_default=True,
         help="Belief at which the run decides.",
@@ -210,7 +242,7 @@ belief_options = _compose(
     ),
     click.option(
         "--min-fit",
-        type=float,
+        type=FiniteFloat(-MAX_LOG_PER_BEAM, 0.0),
         default=None,
         metavar="LOGP",
         help="maprecog rule: decide only when the leading map's best pose has at least this "
@@ -219,7 +251,7 @@ belief_options = _compose(
     ),
     click.option(
         "--explained-updates",
-        type=click.IntRange(min=1),
+        type=click.IntRange(1, MAX_EXPLAINED_UPDATES),
         default=None,
         metavar="N",
         help="maprecog rule: the consecutive updates at which the leading map must explain "
@@ -233,7 +265,7 @@ belief_options = _compose(
     ),
     click.option(
         "--none-prior",
-        type=click.FloatRange(0.0, 1.0, max_open=True),
+        type=FiniteFloat(0.0, 1.0, max_open=True),
         default=None,
         metavar="P",
         help="Prior probability that the robot is on none of the maps (default 0.01; 0: the "
@@ -241,7 +273,7 @@ belief_options = _compose(
     ),
     click.option(
         "--none-penalty",
-        type=click.FloatRange(max=0.0),
+        type=FiniteFloat(-MAX_LOG_PER_BEAM, 0.0),
         default=None,
         metavar="LOGP",
         help='Log-likelihood per beam that "none of the maps" pays for a place no map '
@@ -250,7 +282,7 @@ belief_options = _compose(
     ),
     click.option(
         "--switch-rate",
-        type=click.FloatRange(0.0, 1.0, max_open=True),
+        type=FiniteFloat(0.0, 1.0, max_open=True),
         default=None,
         metavar="P",
         help="Probability per update that the robot moves to another map (default 0.001; 0: "
@@ -273,13 +305,16 @@ output_options = _compose(
 )
 
 
-def _parse_value(text: str):
-    import yaml
+def _parse_value(name: str, text: str):
+    """The value of ``--set NAME=TEXT``: TEXT read as YAML, within the params file's bounds."""
+    from maprecog.errors import ConfigError
+    from maprecog.io.yamlfile import load_yaml
 
     try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError:
-        return text
+        value, _ = load_yaml(text, f"--set {name}", ConfigError)
+    except ConfigError as err:
+        raise ConfigError(err.message, path=err.path) from None
+    return value
 
 
 def build_run_params(
@@ -321,7 +356,7 @@ def build_run_params(
         name, sep, value = item.partition("=")
         if not sep:
             raise ConfigError(f"--set takes NAME=VALUE, not {item!r}")
-        changes[name.strip()] = _parse_value(value)
+        changes[name.strip()] = _parse_value(name.strip(), value)
     named = {
         "laser_model_type": laser_model_type,
         "robot_model_type": robot_model_type,
@@ -396,7 +431,7 @@ class _Bar:
         self.bar.update(1)
 
 
-def _compiling(frame) -> bool:
+def compiling(frame) -> bool:
     """True if the code running (or any caller of it) is numba's or llvmlite's."""
     while frame is not None:
         module = frame.f_globals.get("__name__") or ""
@@ -427,7 +462,7 @@ def interrupt_requests():
     def on_sigint(signum, frame):
         again = pressed.is_set()
         pressed.set()
-        if again or not _compiling(frame):
+        if again or not compiling(frame):
             raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGINT, on_sigint)

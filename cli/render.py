@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 import click
-from maprecog_cli.common import reports_errors
+from maprecog_cli.common import (
+    check_map_paths,
+    map_input_files,
+    refuse_overwriting_inputs,
+    reports_errors,
+    require_stdin,
+)
 from maprecog_cli.options import (
     amcl_options,
     build_run_params,
@@ -40,7 +46,8 @@ from maprecog_cli.options import (
     "--scale",
     type=click.IntRange(1),
     default=None,
-    help="Pixels per map cell (default: about 800 px on the longer side).",
+    help="Pixels per map cell (default: about 800 px on the longer side); the image may "
+    "have at most 100 M pixels.",
 )
 @reports_errors
 def render(
@@ -70,8 +77,18 @@ def render(
     from maprecog.io.mapserver import read_map
     from maprecog.io.registry import open_scans
     from maprecog.recognise import cloud_at
-    from maprecog.render import render_cloud
+    from maprecog.render import image_scale, render_cloud
 
+    check_map_paths([map_path])
+    require_stdin(scans)
+    refuse_overwriting_inputs(
+        {"-o": output},
+        {
+            "scan log given with --scans": [scans],
+            "map given with --map": map_input_files([map_path]),
+            "params file given with --params": [options["params_file"]],
+        },
+    )
     params = build_run_params(
         likelihood="evidence",
         cov_norm="diag",
@@ -81,6 +98,7 @@ def render(
         **options,
     )
     grid = read_map(map_path)
+    scale = image_scale(grid, scale)  # a drawing too big is refused before the filter runs
     readers = reader_options(scan_topic, odom_topic, odom_frame, base_frame)
     try:
         stream = compiled_at_first_scan(

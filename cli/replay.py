@@ -5,7 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-from maprecog_cli.common import DataError, reports_errors
+from maprecog_cli.common import (
+    DataError,
+    check_map_paths,
+    map_input_files,
+    refuse_overwriting_inputs,
+    reports_errors,
+    require_stdout,
+)
 from maprecog_cli.options import json_file_options, maps_option
 from maprecog_cli.run import write_result
 
@@ -78,6 +85,16 @@ def replay(
     from maprecog.replay import read_recorded_run, replay_recorded
     from maprecog.report import format_text, result_to_dict
 
+    check_map_paths(map_paths)
+    refuse_overwriting_inputs(
+        {"-o": output},
+        {
+            "recorded run given as RUN": [item.partition("=")[2] or item for item in runs],
+            "map given with --maps": map_input_files(map_paths),
+        },
+    )
+    if output is None:
+        require_stdout()
     grids = read_maps(map_paths)
     names = [g.name for g in grids]
     recorded = {}

@@ -3,10 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
-import sys
 
 import click
-from maprecog_cli.common import DataError, reports_errors
+from maprecog_cli.common import (
+    DataError,
+    check_map_paths,
+    map_input_files,
+    refuse_overwriting_inputs,
+    reports_errors,
+    require_stdin,
+    require_stdout,
+    writing_stdout,
+)
 from maprecog_cli.options import (
     amcl_options,
     belief_options,
@@ -79,20 +87,33 @@ def run(
 
     if as_json and jsonl:
         raise DataError("--json and --jsonl exclude each other")
+    check_map_paths(map_paths)
+    refuse_overwriting_inputs(
+        {"-o": None if jsonl else output, "--plot": plot},
+        {
+            "scan log given with --scans": [scans],
+            "map given with --maps": map_input_files(map_paths),
+            "params file given with --params": [options["params_file"]],
+        },
+    )
+    if jsonl or output is None:
+        require_stdout()
+    require_stdin(scans)
     params = build_run_params(**options)
     grids = read_maps(map_paths)
     readers = reader_options(scan_topic, odom_topic, odom_frame, base_frame)
-    skipped = []
+    skipped = SkippedRows()
     if scans == "-":
         # A live stream keeps going past a garbled row; the rows skipped are reported.
-        readers = dataclasses.replace(readers, on_bad_row=skipped.append)
+        readers = dataclasses.replace(readers, on_bad_row=skipped)
     stream = open_scans(scans, scan_format, readers)
 
     def emit_step(record) -> None:
-        dump_json({"type": "step", **step_to_dict(record)}, sys.stdout, indent=None)
-        if record.decision is not None:
-            doc = {"type": "decision", **decision_to_dict(record.decision)}
-            dump_json(doc, sys.stdout, indent=None)
+        with writing_stdout() as stdout:
+            dump_json({"type": "step", **step_to_dict(record)}, stdout, indent=None)
+            if record.decision is not None:
+                doc = {"type": "decision", **decision_to_dict(record.decision)}
+                dump_json(doc, stdout, indent=None)
 
     with progress_bar(progress and not jsonl, scans) as bar, interrupt_requests() as pressed:
         # With --jsonl every update is printed as it happens, so the final document
@@ -107,17 +128,16 @@ def run(
             keep_history=not jsonl or plot is not None,
             stop_requested=pressed,
         )
-    if skipped:
-        result.warnings.append(
-            f"skipped {len(skipped)} garbled row(s) of the stream; the first: {skipped[0]}"
-        )
+    if skipped.count:
+        result.warnings.append(skipped.summary())
     for warning in result.warnings:
         click.echo(f"Warning: {warning}", err=True)
     if plot is not None:
         draw_belief_plot(result, plot, title=f"{scans} on {len(grids)} maps")
     if jsonl:
         doc = result_to_dict(result, include_history=False)
-        dump_json({"type": "result", **doc}, sys.stdout, indent=None)
+        with writing_stdout() as stdout:
+            dump_json({"type": "result", **doc}, stdout, indent=None)
         return
     text = None if as_json else format_text(result) + "\n"
     write_result(output, text, result_to_dict(result) if as_json else None)
@@ -129,10 +149,11 @@ def write_result(output, text: str | None, doc: dict | None) -> None:
     from maprecog.report import dump_json
 
     if output is None:
-        if doc is not None:
-            dump_json(doc, sys.stdout)
-        else:
-            sys.stdout.write(text)
+        with writing_stdout() as stdout:
+            if doc is not None:
+                dump_json(doc, stdout)
+            else:
+                stdout.write(text)
         return
     with atomic_write(output, "w", encoding="utf-8") as handle:
         if doc is not None:
@@ -155,3 +176,29 @@ def draw_belief_plot(result, path, title: str) -> None:
         decided_at=result.steps,
         title=title,
     )
+
+
+class SkippedRows:
+    """The garbled rows a live stream skipped: how many, and the first few only.
+
+    Called with each row's error (the reader's ``on_bad_row``); an endless stream
+    of garbage keeps FIRST_KEPT errors, not all of them.
+    """
+
+    FIRST_KEPT = 5
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.first: list = []
+
+    def __call__(self, error) -> None:
+        self.count += 1
+        if len(self.first) < self.FIRST_KEPT:
+            self.first.append(error)
+
+    def summary(self) -> str:
+        """The warning line: the count, then the first errors kept."""
+        text = f"skipped {self.count} garbled row(s) of the stream; the first: {self.first[0]}"
+        if len(self.first) > 1:
+            text += "; then: " + "; ".join(str(error) for error in self.first[1:])
+        return text

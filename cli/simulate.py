@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+import math
 import shlex
 
 import click
-from maprecog_cli.common import reports_errors
+from maprecog_cli.common import (
+    check_map_paths,
+    map_input_files,
+    refuse_overwriting_inputs,
+    reports_errors,
+)
+from maprecog_cli.options import FiniteFloat
+
+from maprecog.config import MAX_SEED
 
 
 class FloatList(click.ParamType):
@@ -28,6 +37,8 @@ class FloatList(click.ParamType):
             numbers = tuple(float(p) for p in parts)
         except ValueError:
             self.fail(f"{value!r} is not {self.metavar} (comma-separated numbers)", param, ctx)
+        if not all(math.isfinite(n) for n in numbers):
+            self.fail(f"{value!r} is not {self.metavar} (finite numbers)", param, ctx)
         if len(numbers) != self.count:
             self.fail(f"{value!r} has {len(numbers)} numbers, expected {self.metavar}", param, ctx)
         return numbers
@@ -81,36 +92,38 @@ def _command_line(ctx: click.Context) -> str:
     help="Laser preset (LDS-01: 360 beams, 3.5 m; SICK LMS: 181 "
     "beams over 180 deg, 80 m; both 5 Hz).",
 )
-@click.option("--beams", type=int, help="Override the number of beams.")
-@click.option("--fov", "fov_deg", type=float, help="Override the field of view (degrees).")
-@click.option("--range-min", type=float, help="Override the minimum range (m).")
-@click.option("--range-max", type=float, help="Override the maximum range (m).")
-@click.option("--rate", type=float, help="Override the scan rate (Hz).")
-@click.option("--speed", type=float, default=0.1, show_default=True, help="Driving speed (m/s).")
+@click.option("--beams", type=click.IntRange(1), help="Override the number of beams.")
+@click.option("--fov", "fov_deg", type=FiniteFloat(), help="Override the field of view (degrees).")
+@click.option("--range-min", type=FiniteFloat(), help="Override the minimum range (m).")
+@click.option("--range-max", type=FiniteFloat(), help="Override the maximum range (m).")
+@click.option("--rate", type=FiniteFloat(), help="Override the scan rate (Hz).")
+@click.option(
+    "--speed", type=FiniteFloat(), default=0.1, show_default=True, help="Driving speed (m/s)."
+)
 @click.option(
     "--angular-speed",
-    type=float,
+    type=FiniteFloat(),
     default=0.5,
     show_default=True,
     help="Turning speed at corners (rad/s).",
 )
 @click.option(
     "--range-noise",
-    type=float,
+    type=FiniteFloat(),
     default=0.01,
     show_default=True,
     help="Standard deviation of the Gaussian range noise (m).",
 )
 @click.option(
     "--dropout",
-    type=float,
+    type=FiniteFloat(),
     default=0.0,
     show_default=True,
     help="Probability that a reading is lost (written as nan).",
 )
 @click.option(
     "--short",
-    type=float,
+    type=FiniteFloat(),
     default=0.0,
     show_default=True,
     help="Probability of a spurious short reading (uniform up to the true range).",
@@ -122,7 +135,9 @@ def _command_line(ctx: click.Context) -> str:
     show_default=True,
     help="Odometry error: translation fraction, rotation fraction per rad.",
 )
-@click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Random seed.")
+@click.option(
+    "--seed", type=click.IntRange(0, MAX_SEED), default=0, show_default=True, help="Random seed."
+)
 @click.option(
     "-o",
     "--output",
@@ -172,6 +187,14 @@ def simulate(
     from maprecog.io.mapserver import read_map
     from maprecog.simulate import lidar_preset, read_waypoints, rectangle_waypoints, simulate_log
 
+    check_map_paths([map_path])
+    refuse_overwriting_inputs(
+        {"-o": output},
+        {
+            "map given with --map": map_input_files([map_path]),
+            "waypoints file given with --waypoints": [waypoints_path],
+        },
+    )
     grid = read_map(map_path)
     laser = lidar_preset(
         lidar, beams=beams, fov_deg=fov_deg, range_min=range_min, range_max=range_max, rate_hz=rate

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import os
+import stat
 from dataclasses import dataclass, field
 from statistics import NormalDist
 
@@ -27,6 +29,25 @@ PARTICLE_LIMIT = 2_000_000
 # Free area (m^2, about a room) up to which the global start keeps particles_per_m2;
 # a bigger map gets particles_per_m2 * ref * (area / ref) ** particle_area_exponent.
 PARTICLE_REFERENCE_AREA = 100.0
+
+# Bounds of the numeric parameters. Each is far beyond any robot's value and small
+# enough that what the kernels compute from it stays finite in float32.
+MAX_MOTION_NOISE = 100.0  # alpha1..alpha5: odometry variance per unit of motion squared
+MAX_RANGE = 1e4  # m: laser ranges and gate distances (no laser measures 10 km)
+MAX_FIELD_DISTANCE = 100.0  # m: sigma_hit, laser_likelihood_max_dist, beam_skip_distance
+MIN_FIELD_DISTANCE = 1e-3  # m: a 1 mm sigma_hit is finer than any laser measures
+MAX_LAMBDA_SHORT = 1e3  # 1/m
+MAX_ANGLE = 4.0 * math.pi  # rad: update_min_a and the laser's mounting yaw (two turns)
+MAX_LASER_OFFSET = 1e3  # m: the laser's mounting on the base
+MAX_BEAMS = 100_000  # beams per scan, as the scan readers allow
+MAX_PARTICLES_PER_M2 = 1e6  # one particle per mm^2
+MAX_SEARCH_HYPOTHESES = 1000
+MAX_RESAMPLE_INTERVAL = 1_000_000
+MIN_PF_ERR = 1e-6  # a smaller KLD error asks for more particles than float64 counts exactly
+MAX_LOG_PER_BEAM = 1e3  # |min_fit| and |none_penalty|: a beam likelihood of exp(-1000)
+MAX_EXPLAINED_UPDATES = 1_000_000
+MAX_SEED = 2**64 - 1  # seeds are 64-bit unsigned integers
+MAX_THREADS = 1024
 
 # nav2 names its motion models by plugin class; accept those spellings too.
 _MOTION_ALIASES = {
@@ -121,96 +142,39 @@ class AmclParams:
         object.__setattr__(self, "robot_model_type", model)
         _check(
             model in MOTION_MODELS,
-            f"robot_model_type must be one of {MOTION_MODELS}, not {model!r}",
+            f"robot_model_type must be one of {MOTION_MODELS}, not {_shown(model)}",
         )
         _check(
             self.laser_model_type in LASER_MODELS,
-            f"laser_model_type must be one of {LASER_MODELS}, not {self.laser_model_type!r}",
-        )
-        for name in (
-            "alpha1",
-            "alpha2",
-            "alpha3",
-            "alpha4",
-            "alpha5",
-            "z_short",
-            "z_max",
-            "lambda_short",
-            "beam_skip_distance",
-            "recovery_alpha_slow",
-            "recovery_alpha_fast",
-            "update_min_d",
-            "update_min_a",
-            "z_hit",
-            "z_rand",
-        ):
-            _check(
-                _finite(getattr(self, name)) and getattr(self, name) >= 0,
-                f"{name} must be a finite number >= 0, not {getattr(self, name)!r}",
-            )
-        _check(self.z_hit + self.z_rand > 0, "z_hit + z_rand must be > 0")
-        _check(
-            self.recovery_alpha_slow <= 1 and self.recovery_alpha_fast <= 1,
-            "recovery_alpha_slow and recovery_alpha_fast must be in [0, 1]",
-        )
-        _check(_finite(self.sigma_hit) and self.sigma_hit > 0, "sigma_hit must be > 0")
-        _check(
-            _finite(self.laser_likelihood_max_dist) and self.laser_likelihood_max_dist > 0,
-            "laser_likelihood_max_dist must be > 0",
-        )
-        _check(
-            isinstance(self.max_beams, int) and self.max_beams >= 2,
-            "max_beams must be an integer >= 2",
-        )
-        _check(
-            isinstance(self.min_particles, int) and self.min_particles >= 1,
-            "min_particles must be an integer >= 1",
-        )
-        _check(
-            isinstance(self.max_particles, int) and self.max_particles >= self.min_particles,
-            "max_particles must be an integer >= min_particles",
-        )
-        _check(
-            _finite(self.particles_per_m2) and self.particles_per_m2 >= 0,
-            "particles_per_m2 must be a finite number >= 0",
-        )
-        _check(
-            _finite(self.particle_area_exponent) and 0 <= self.particle_area_exponent <= 1,
-            "particle_area_exponent must be a number in [0, 1]",
-        )
-        _check(
-            _finite(self.initial_particles_per_m2) and self.initial_particles_per_m2 >= 0,
-            "initial_particles_per_m2 must be a finite number >= 0",
+            f"laser_model_type must be one of {LASER_MODELS}, not {_shown(self.laser_model_type)}",
         )
         _check(
             self.global_start in GLOBAL_STARTS,
-            f"global_start must be one of {GLOBAL_STARTS}, not {self.global_start!r}",
+            f"global_start must be one of {GLOBAL_STARTS}, not {_shown(self.global_start)}",
+        )
+        _check_numbers(self, _AMCL_NUMBERS)
+        _check_numbers(
+            self,
+            {
+                "max_particles": _Range(
+                    self.min_particles, PARTICLE_LIMIT, integer=True, hint="min_particles or more"
+                ),
+                "search_max_particles": _Range(
+                    self.max_particles, PARTICLE_LIMIT, integer=True, hint="max_particles or more"
+                ),
+            },
+        )
+        _check(self.z_hit + self.z_rand > 0, "z_hit + z_rand must be > 0")
+        _check(
+            not (0 <= self.laser_min_range and 0 < self.laser_max_range <= self.laser_min_range),
+            f"laser_min_range ({self.laser_min_range:g}) must be below laser_max_range "
+            f"({self.laser_max_range:g})",
         )
         _check(
-            isinstance(self.search_hypotheses, int) and self.search_hypotheses >= 1,
-            "search_hypotheses must be an integer >= 1",
-        )
-        _check(
-            isinstance(self.search_max_particles, int)
-            and self.search_max_particles >= self.max_particles,
-            "search_max_particles must be an integer >= max_particles",
-        )
-        _check(0 < self.pf_err < 1, "pf_err must be in (0, 1)")
-        _check(
-            0.5 <= self.pf_z < 1,
-            "pf_z must be a probability in [0.5, 1) (see docs/nav2-differences.md: pf_z)",
-        )
-        _check(
-            isinstance(self.resample_interval, int) and self.resample_interval >= 1,
-            "resample_interval must be an integer >= 1",
-        )
-        _check(
-            0 <= self.beam_skip_threshold <= 1 and 0 <= self.beam_skip_error_threshold <= 1,
-            "beam_skip_threshold and beam_skip_error_threshold must be in [0, 1]",
-        )
-        _check(
-            len(self.laser_pose) == 3 and all(_finite(v) for v in self.laser_pose),
-            "laser_pose must be three finite numbers x,y,yaw",
+            _is_laser_pose(self.laser_pose),
+            f"laser_pose must be three numbers x,y,yaw with |x| and |y| at most "
+            f"{_number(MAX_LASER_OFFSET)} m and |yaw| at most {_number(MAX_ANGLE)} rad, not "
+            f"{_shown(self.laser_pose)}",
         )
 
     @property
@@ -229,7 +193,8 @@ class AmclParams:
         area = free_area
         if free_area > ref:
             area = ref * (free_area / ref) ** self.particle_area_exponent
-        scaled = math.ceil(self.particles_per_m2 * area)
+        # Clamped before rounding: the product may be far beyond any count.
+        scaled = math.ceil(min(self.particles_per_m2 * area, PARTICLE_LIMIT))
         cap = self.search_max_particles if self.global_start == "search" else PARTICLE_LIMIT
         return int(min(max(self.max_particles, scaled), cap, PARTICLE_LIMIT))
 
@@ -246,8 +211,8 @@ class AmclParams:
         """
         if self.global_start == "search" or self.laser_model_type == "beam":
             return self.particle_budget(free_area)
-        dense = math.ceil(self.initial_particles_per_m2 * free_area)
-        return int(max(self.particle_budget(free_area), min(dense, PARTICLE_LIMIT)))
+        dense = math.ceil(min(self.initial_particles_per_m2 * free_area, PARTICLE_LIMIT))
+        return int(max(self.particle_budget(free_area), dense))
 
     def replace(self, **changes) -> AmclParams:
         return dataclasses.replace(self, **changes)
@@ -284,29 +249,11 @@ class BeliefParams:
     def __post_init__(self) -> None:
         _check(self.likelihood in LIKELIHOODS, f"likelihood must be one of {LIKELIHOODS}")
         _check(self.cov_norm in COV_NORMS, f"cov_norm must be one of {COV_NORMS}")
-        _check(0.5 < self.threshold <= 1.0, "threshold must be in (0.5, 1]")
-        _check(0 < self.evidence_temperature <= 1.0, "evidence_temperature must be in (0, 1]")
-        _check(_finite(self.min_fit) and self.min_fit <= 0, "min_fit must be a number <= 0")
-        _check(
-            isinstance(self.explained_updates, int) and self.explained_updates >= 1,
-            "explained_updates must be an integer >= 1",
-        )
-        _check(
-            _finite(self.none_prior) and 0.0 <= self.none_prior < 1.0,
-            "none_prior must be in [0, 1)",
-        )
-        _check(
-            _finite(self.none_penalty) and self.none_penalty <= 0.0,
-            "none_penalty must be a number <= 0",
-        )
-        _check(
-            _finite(self.switch_rate) and 0.0 <= self.switch_rate < 1.0,
-            "switch_rate must be in [0, 1)",
-        )
         _check(
             self.decision_rule in DECISION_RULES,
-            f"decision_rule must be one of {DECISION_RULES}, not {self.decision_rule!r}",
+            f"decision_rule must be one of {DECISION_RULES}, not {_shown(self.decision_rule)}",
         )
+        _check_numbers(self, _BELIEF_NUMBERS)
 
 
 @dataclass(frozen=True)
@@ -319,14 +266,126 @@ class RunParams:
     threads: int = 0  # 0: one per core
 
     def __post_init__(self) -> None:
-        _check(isinstance(self.seed, int) and self.seed >= 0, "seed must be an integer >= 0")
+        _check_numbers(self, _RUN_NUMBERS)
 
 
-def _finite(value) -> bool:
+@dataclass(frozen=True)
+class _Range:
+    """The values a numeric parameter may take: low..high, each end closed unless open."""
+
+    low: float
+    high: float
+    unit: str = ""
+    integer: bool = False
+    low_open: bool = False
+    high_open: bool = False
+    hint: str = ""
+
+    def holds(self, value) -> bool:
+        """Whether ``value`` is a number (an integer if asked) within the range."""
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            return False
+        if self.integer and not isinstance(value, numbers.Integral):
+            return False
+        if not math.isfinite(value):
+            return False
+        above = value > self.low if self.low_open else value >= self.low
+        below = value < self.high if self.high_open else value <= self.high
+        return above and below
+
+    def describe(self) -> str:
+        """E.g. ``a number in [0, 100] m``, for messages."""
+        kind = "an integer" if self.integer else "a number"
+        left = "(" if self.low_open else "["
+        right = ")" if self.high_open else "]"
+        unit = f" {self.unit}" if self.unit else ""
+        hint = f" ({self.hint})" if self.hint else ""
+        return f"{kind} in {left}{_number(self.low)}, {_number(self.high)}{right}{unit}{hint}"
+
+
+def _integers(low: float, high: float) -> _Range:
+    return _Range(low, high, integer=True)
+
+
+_PROBABILITY = _Range(0.0, 1.0)
+
+# Every numeric AmclParams field but max_particles and search_max_particles, whose
+# lower bounds are other fields.
+_AMCL_NUMBERS: dict[str, _Range] = {
+    **{f"alpha{k}": _Range(0.0, MAX_MOTION_NOISE) for k in range(1, 6)},
+    "max_beams": _integers(2, MAX_BEAMS),
+    "laser_min_range": _Range(-MAX_RANGE, MAX_RANGE, "m", hint="< 0: the scan's range_min"),
+    "laser_max_range": _Range(-MAX_RANGE, MAX_RANGE, "m", hint="<= 0: the scan's range_max"),
+    "laser_likelihood_max_dist": _Range(MIN_FIELD_DISTANCE, MAX_FIELD_DISTANCE, "m"),
+    "z_hit": _PROBABILITY,
+    "z_rand": _PROBABILITY,
+    "z_short": _PROBABILITY,
+    "z_max": _PROBABILITY,
+    "sigma_hit": _Range(MIN_FIELD_DISTANCE, MAX_FIELD_DISTANCE, "m"),
+    "lambda_short": _Range(0.0, MAX_LAMBDA_SHORT, "1/m"),
+    "beam_skip_distance": _Range(0.0, MAX_FIELD_DISTANCE, "m"),
+    "beam_skip_threshold": _PROBABILITY,
+    "beam_skip_error_threshold": _PROBABILITY,
+    "min_particles": _integers(1, PARTICLE_LIMIT),
+    "particles_per_m2": _Range(0.0, MAX_PARTICLES_PER_M2, "per m^2"),
+    "particle_area_exponent": _PROBABILITY,
+    "initial_particles_per_m2": _Range(0.0, MAX_PARTICLES_PER_M2, "per m^2"),
+    "search_hypotheses": _integers(1, MAX_SEARCH_HYPOTHESES),
+    "pf_err": _Range(MIN_PF_ERR, 1.0, high_open=True),
+    "pf_z": _Range(0.5, 1.0, high_open=True, hint="see docs/nav2-differences.md: pf_z"),
+    "resample_interval": _integers(1, MAX_RESAMPLE_INTERVAL),
+    "recovery_alpha_slow": _PROBABILITY,
+    "recovery_alpha_fast": _PROBABILITY,
+    "update_min_d": _Range(0.0, MAX_RANGE, "m"),
+    "update_min_a": _Range(0.0, MAX_ANGLE, "rad"),
+}
+
+_BELIEF_NUMBERS: dict[str, _Range] = {
+    "threshold": _Range(0.5, 1.0, low_open=True),
+    "evidence_temperature": _Range(0.0, 1.0, low_open=True),
+    "min_fit": _Range(-MAX_LOG_PER_BEAM, 0.0),
+    "explained_updates": _integers(1, MAX_EXPLAINED_UPDATES),
+    "none_prior": _Range(0.0, 1.0, high_open=True),
+    "none_penalty": _Range(-MAX_LOG_PER_BEAM, 0.0),
+    "switch_rate": _Range(0.0, 1.0, high_open=True),
+}
+
+_RUN_NUMBERS: dict[str, _Range] = {
+    "seed": _integers(0, MAX_SEED),
+    "threads": _Range(0, MAX_THREADS, integer=True, hint="0: one per core"),
+}
+
+
+def _check_numbers(params, ranges: dict[str, _Range]) -> None:
+    """ConfigError naming the first field of ``params`` outside its range."""
+    for name, allowed in ranges.items():
+        value = getattr(params, name)
+        _check(allowed.holds(value), f"{name} must be {allowed.describe()}, not {_shown(value)}")
+
+
+def _number(value: float) -> str:
+    """A bound as people write it: 2000000, 0.001, 12.57."""
+    if isinstance(value, numbers.Integral):
+        return str(value)
+    if float(value).is_integer() and abs(value) < 1e16:
+        return str(int(value))
+    return f"{value:.4g}"
+
+
+def _shown(value, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters: a message stays one readable line."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _is_laser_pose(pose) -> bool:
+    """Three finite numbers: an offset within MAX_LASER_OFFSET and a yaw within MAX_ANGLE."""
     try:
-        return math.isfinite(float(value))
+        x, y, yaw = pose
     except (TypeError, ValueError):
         return False
+    offset = _Range(-MAX_LASER_OFFSET, MAX_LASER_OFFSET)
+    return offset.holds(x) and offset.holds(y) and _Range(-MAX_ANGLE, MAX_ANGLE).holds(yaw)
 
 
 def _check(condition: bool, message: str) -> None:
@@ -350,7 +409,7 @@ def amcl_params_from_mapping(
         if key in _ROS_ONLY:
             continue
         if key not in _FIELDS:
-            raise ConfigError(f"unknown AMCL parameter {key!r}", path=source)
+            raise ConfigError(f"unknown AMCL parameter {_shown(key)}", path=source)
         default = _FIELDS[key].default
         try:
             if isinstance(default, bool):
@@ -366,9 +425,9 @@ def amcl_params_from_mapping(
                 value = tuple(float(v) for v in value)
             elif not isinstance(value, str):
                 raise TypeError
-        except (TypeError, ValueError) as err:
+        except (TypeError, ValueError, OverflowError) as err:
             raise ConfigError(
-                f"parameter {key!r} has the wrong type: {value!r}", path=source
+                f"parameter {_shown(key)} has the wrong type: {_shown(value)}", path=source
             ) from err
         changes[key] = value
     try:
@@ -378,18 +437,78 @@ def amcl_params_from_mapping(
 
 
 def read_params_file(path: str | os.PathLike[str], base: AmclParams | None = None) -> AmclParams:
-    """Read a nav2 params YAML (or a flat mapping of AMCL parameters)."""
-    import yaml
+    """Read a nav2 params YAML (or a flat mapping of AMCL parameters).
 
-    try:
-        with open(path, encoding="utf-8") as handle:
-            values = yaml.safe_load(handle)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        line = None if mark is None else mark.line + 1
-        raise ConfigError("not valid YAML", path=path, line=line) from err
-    except UnicodeDecodeError as err:
-        raise ConfigError("not a text file", path=path) from err
+    The file must be a regular file of at most MAX_YAML_BYTES; the YAML is loaded
+    with :func:`maprecog.io.yamlfile.load_yaml`, which refuses aliases, deep
+    nesting and a key given twice.
+    """
+    from maprecog.io.yamlfile import MAX_YAML_BYTES, load_yaml
+
+    name = os.fspath(path)
+    values, _ = load_yaml(read_small_file(name, MAX_YAML_BYTES, "params file"), name, ConfigError)
     if not isinstance(values, dict):
-        raise ConfigError("params file must be a mapping of AMCL parameters", path=path)
-    return amcl_params_from_mapping(values, source=os.fspath(path), base=base)
+        raise ConfigError("params file must be a mapping of AMCL parameters", path=name)
+    return amcl_params_from_mapping(values, source=name, base=base)
+
+
+def read_small_file(path: str | os.PathLike[str], limit: int, what: str) -> bytes:
+    """The bytes of a file the user hands in (``what``: "params file"), at most ``limit``.
+
+    ConfigError naming the file unless it is a regular file of at most
+    ``limit`` bytes. It is opened without blocking, so a FIFO is refused instead
+    of waited on, and read no further than the limit, so a device such as
+    /dev/zero never fills the memory.
+    """
+    name = os.fspath(path)
+    try:
+        fd = os.open(name, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except FileNotFoundError:
+        raise ConfigError(f"{what} not found; check the path", path=name) from None
+    except OSError as err:
+        raise ConfigError(f"cannot open the {what} ({err.strerror})", path=name) from None
+    try:
+        info = os.fstat(fd)
+        if stat.S_ISDIR(info.st_mode):
+            raise ConfigError(f"is a folder, not a {what}", path=name)
+        if not stat.S_ISREG(info.st_mode):
+            raise ConfigError(
+                f"is {special_file_kind(info.st_mode)}, not a regular file; give a {what}",
+                path=name,
+            )
+        if info.st_size > limit:
+            raise ConfigError(
+                f"is {info.st_size} bytes, more than a {what} may be ({limit})", path=name
+            )
+        data = _read_at_most(fd, limit + 1)
+    except OSError as err:
+        raise ConfigError(f"cannot read the {what} ({err.strerror})", path=name) from None
+    finally:
+        os.close(fd)
+    if len(data) > limit:
+        raise ConfigError(f"is more than {limit} bytes, more than a {what} may be", path=name)
+    return data
+
+
+def special_file_kind(mode: int) -> str:
+    """'a FIFO', 'a character device', ... for a file mode neither regular nor a folder's."""
+    kinds = (
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    )
+    return next((name for test, name in kinds if test(mode)), "a special file")
+
+
+def _read_at_most(fd: int, limit: int) -> bytes:
+    """Bytes from ``fd`` up to its end or ``limit`` bytes, whichever comes first."""
+    chunks = []
+    left = limit
+    while left > 0:
+        chunk = os.read(fd, min(left, 1 << 16))
+        if not chunk:
+            break
+        chunks.append(chunk)
+        left -= len(chunk)
+    return b"".join(chunks)

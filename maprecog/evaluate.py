@@ -10,22 +10,30 @@ Each variant's winner and steps equal what ``maprecog run --likelihood
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
+import queue
+import signal
 import statistics
+import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from multiprocessing import get_context
+from multiprocessing import active_children, get_context
 from pathlib import Path
 
 import numpy as np
 
 from maprecog.belief import NONE, BeliefTracker, none_log_likelihood
 from maprecog.config import LIKELIHOODS, RunParams
-from maprecog.errors import MaprecogError, ScanLogError
+from maprecog.errors import ConfigError, MaprecogError, ScanLogError
 from maprecog.recognise import recognise
 from maprecog.results import Recognition, ranking
+
+# Most worker processes: each holds every map and its filters' buffers.
+MAX_WORKERS = 256
 
 
 @dataclass(frozen=True)
@@ -130,13 +138,14 @@ def find_logs(paths: Iterable[str | os.PathLike[str]], extensions: Sequence[str]
 
 
 def _logs_under(folder: Path, endings: tuple[str, ...]) -> Iterator[str]:
+    """Regular files and bag folders under ``folder``; a FIFO or a device is no log here."""
     for entry in folder.iterdir():
         if entry.is_dir():
             if (entry / "metadata.yaml").is_file():
                 yield str(entry)
             else:
                 yield from _logs_under(entry, endings)
-        elif entry.name.lower().endswith(endings) and not _inside_bag(entry):
+        elif entry.is_file() and entry.name.lower().endswith(endings) and not _inside_bag(entry):
             yield str(entry)
 
 
@@ -204,13 +213,17 @@ def replay(result: Recognition, likelihood: str, params: RunParams) -> VariantRu
 
 
 _worker_maps = None
+_worker_announced = None
 
 
-def _init_worker(map_paths: list[str]) -> None:
-    global _worker_maps
+def _init_worker(map_paths: list[str], announced=None) -> None:
+    """Read the maps once per process; ``announced`` is the queue a worker announces each
+    log on as it starts it, so that the log of a worker that dies can be named."""
+    global _worker_maps, _worker_announced
     from maprecog.io.mapserver import read_maps
 
     _worker_maps = read_maps(map_paths)
+    _worker_announced = announced
 
 
 def _run_log(
@@ -227,16 +240,23 @@ def _run_log(
 
     Errors come back as text (exceptions lose their fields on the way from a
     worker process). A warning (a blind scan, a robot that never moved, a
-    cut-off last row) is the log's, and does not stop the evaluation.
+    cut-off last row, a Python warning a reader raised) is the log's, and does
+    not stop the evaluation.
     """
     from maprecog.io.registry import open_scans
 
+    if _worker_announced is not None:
+        _worker_announced.put((os.getpid(), log))
     try:
-        result = recognise(_worker_maps, open_scans(log, scan_format, reader_options), run_params)
+        with warnings.catch_warnings(record=True) as caught:
+            result = recognise(
+                _worker_maps, open_scans(log, scan_format, reader_options), run_params
+            )
     except MaprecogError as err:
         return str(err)
     except OSError as err:
         return f"{err.filename or log}: {err.strerror or err}"
+    result.warnings.extend(" ".join(str(w.message).split()) for w in caught)
     runs = [
         dataclasses.replace(replay(result, v, replay_params), log=log, truth=truth)
         for v in variants
@@ -289,6 +309,8 @@ def evaluate(
         )
         for log in logs
     ]
+    if not (isinstance(workers, int) and 0 <= workers <= MAX_WORKERS):
+        raise ConfigError(f"workers must be an integer in [0, {MAX_WORKERS}], not {workers!r}")
     count = min(workers if workers > 0 else (os.cpu_count() or 1), len(jobs))
     outcomes: dict[str, tuple] = {}
     if count <= 1:
@@ -298,17 +320,7 @@ def evaluate(
             if on_log_done is not None:
                 on_log_done(job[0])
     else:
-        with ProcessPoolExecutor(
-            count,
-            mp_context=get_context("spawn"),
-            initializer=_init_worker,
-            initargs=(list(map_paths),),
-        ) as pool:
-            futures = {pool.submit(_run_log, *job): job[0] for job in jobs}
-            for future in as_completed(futures):
-                outcomes[futures[future]] = _checked(future.result())
-                if on_log_done is not None:
-                    on_log_done(futures[future])
+        outcomes = _run_in_processes(jobs, list(map_paths), count, on_log_done)
     return Evaluation(
         maps=names,
         logs=list(logs),
@@ -317,6 +329,93 @@ def evaluate(
         params=params,
         results={log: outcomes[log][2] for log in logs} if keep_results else None,
         warnings={log: outcomes[log][1] for log in logs if outcomes[log][1]},
+    )
+
+
+def _run_in_processes(
+    jobs: list[tuple], map_paths: list[str], count: int, on_log_done
+) -> dict[str, tuple]:
+    """Every job on ``count`` worker processes: the outcome of each log, by log.
+
+    A worker that dies (killed, out of memory) breaks the pool: the evaluation
+    ends with a MaprecogError naming the log it was evaluating. On any error or
+    interrupt the workers are stopped at once, not waited for.
+    """
+    context = get_context("spawn")
+    announced = context.Queue()
+    others = set(active_children())
+    pool = ProcessPoolExecutor(
+        count, mp_context=context, initializer=_init_worker, initargs=(map_paths, announced)
+    )
+    started: list[tuple[int, str]] = []
+    outcomes: dict[str, tuple] = {}
+    try:
+        futures = {pool.submit(_run_log, *job): job[0] for job in jobs}
+        workers = set(active_children()) - others
+        for future in as_completed(futures):
+            log = futures[future]
+            try:
+                outcome = future.result()
+            except BrokenProcessPool:
+                pool.shutdown(wait=True)  # every worker has ended: their exit codes are known
+                _drain(announced, started)
+                unfinished = [name for _, name in started if name not in outcomes] or [log]
+                dead = _logs_of_dead_workers(workers, started, outcomes)
+                raise _died(dead, unfinished) from None
+            outcomes[log] = _checked(outcome)
+            _drain(announced, started)
+            if on_log_done is not None:
+                on_log_done(log)
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        for worker in set(active_children()) - others:
+            worker.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=True)
+        announced.close()
+        announced.join_thread()
+    return outcomes
+
+
+def _drain(announced, started: list[tuple[int, str]]) -> None:
+    """Append to ``started`` the (worker pid, log) pairs announced since the last call."""
+    with contextlib.suppress(queue.Empty, OSError, ValueError):
+        while True:
+            started.append(announced.get_nowait())
+
+
+def _logs_of_dead_workers(workers, started: list[tuple[int, str]], finished) -> list[str]:
+    """The logs that the workers which died (not stopped by the pool) were evaluating.
+
+    When the pool breaks it stops the other workers with SIGTERM; a worker that
+    ended otherwise (SIGKILL, a crash) is the one that broke it. Empty when that
+    cannot be told, or the worker that died was between logs.
+    """
+    current = {pid: log for pid, log in started}  # each worker's last log
+    stopped = (0, -signal.SIGTERM, None)
+    return [
+        current[w.pid]
+        for w in workers
+        if w.exitcode not in stopped and current.get(w.pid, "") not in ("", *finished)
+    ]
+
+
+def _died(logs: list[str], unfinished: list[str]) -> MaprecogError:
+    """The error of a broken pool: a worker died while evaluating ``logs`` (if known), or
+    while ``unfinished`` were evaluated."""
+    why = "(killed, or out of memory?)"
+    if logs:
+        return MaprecogError(
+            f"the worker process evaluating this log ended abruptly {why}; evaluate it alone "
+            "with --workers 1 to see why",
+            path=logs[0],
+        )
+    others = f" and {', '.join(unfinished[1:])} were" if len(unfinished) > 1 else " was"
+    return MaprecogError(
+        f"a worker process ended abruptly {why} while this log{others} being evaluated; "
+        "evaluate with --workers 1 to see why",
+        path=unfinished[0],
     )
 
 

@@ -14,6 +14,7 @@ import os
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from maprecog.errors import ConfigError
 from maprecog.grid import FREE, OCCUPIED, OccupancyGrid
 from maprecog.io.atomic import atomic_write
 
@@ -38,6 +39,8 @@ FONT_SIZE_FRACTION = 1 / 50
 MIN_FONT_SIZE = 10
 MAX_FONT_SIZE = 22
 COLOURED_PIXEL_WEIGHT = 100
+# Most pixels of a drawing: 300 MB as RGB, and the drawing holds about three times that.
+MAX_IMAGE_PIXELS = 100_000_000
 
 Pose = tuple[float, float, float]
 
@@ -47,6 +50,31 @@ def default_scale(width: int, height: int) -> int:
     long_side = max(width, height, 1)
     wanted = math.ceil(TARGET_LONG_SIDE_PX / long_side)
     return max(1, min(wanted, MAX_LONG_SIDE_PX // long_side))
+
+
+def image_scale(grid: OccupancyGrid, scale: int | None = None) -> int:
+    """The pixels per cell to draw ``grid`` at: ``scale``, or :func:`default_scale` if None.
+
+    ValueError if ``scale`` is not a whole number >= 1; ConfigError (naming the
+    map) if the image would have more than MAX_IMAGE_PIXELS pixels, checked
+    before anything is allocated.
+    """
+    if scale is None:
+        scale = default_scale(grid.width, grid.height)
+    elif isinstance(scale, bool) or int(scale) != scale or scale < 1:
+        raise ValueError(f"scale must be a whole number of pixels per cell >= 1, not {scale!r}")
+    scale = int(scale)
+    width, height = grid.width * scale, grid.height * scale
+    if width * height > MAX_IMAGE_PIXELS:
+        most = math.isqrt(MAX_IMAGE_PIXELS // max(grid.width * grid.height, 1))
+        advice = f"choose a scale of {most} or less" if most >= 1 else "the map is too big to draw"
+        raise ConfigError(
+            f"at scale {scale} the image of map '{grid.name}' would be {width} x {height} px "
+            f"({width * height / 1e6:.0f} M pixels), more than the {MAX_IMAGE_PIXELS // 10**6} M "
+            f"pixels allowed; {advice}",
+            path=grid.source,
+        )
+    return scale
 
 
 def map_shades(cells: np.ndarray) -> np.ndarray:
@@ -148,19 +176,19 @@ def _quietest_corner(pixels: np.ndarray, box: tuple[int, int], margin: int) -> t
     """
     height, width = pixels.shape[:2]
     box_width, box_height = box
-    coloured = (pixels[..., 0] != pixels[..., 1]) | (pixels[..., 1] != pixels[..., 2])
-    content = pixels[..., 0] != UNKNOWN_GREY
-    weight = coloured.astype(np.int64) * COLOURED_PIXEL_WEIGHT + content
     left, top = margin, margin
     right = max(margin, width - margin - box_width)
     bottom = max(margin, height - margin - box_height)
     corners = [(left, top), (right, top), (left, bottom), (right, bottom)]
-    return min(
-        corners,
-        key=lambda corner: int(
-            weight[corner[1] : corner[1] + box_height, corner[0] : corner[0] + box_width].sum()
-        ),
-    )
+
+    def hidden(corner: tuple[int, int]) -> int:
+        # Weighed box by box, so a big image needs no full-size weight array.
+        under = pixels[corner[1] : corner[1] + box_height, corner[0] : corner[0] + box_width]
+        coloured = (under[..., 0] != under[..., 1]) | (under[..., 1] != under[..., 2])
+        content = under[..., 0] != UNKNOWN_GREY
+        return int(coloured.sum()) * COLOURED_PIXEL_WEIGHT + int(content.sum())
+
+    return min(corners, key=hidden)
 
 
 def _draw_legend(image: Image.Image, entries: list[tuple[str, str]], title: str | None) -> None:
@@ -224,8 +252,9 @@ def render_cloud(
     ``particles_xy`` holds world poses, (N, 2) or (N, 3) (headings are not
     drawn); particles off the map are skipped. The pose estimate is a blue ring
     with a heading line, the ground truth a green one. ``scale`` is pixels per
-    cell (default :func:`default_scale`). The legend names what is drawn and
-    goes in the corner hiding the least. The file is written atomically.
+    cell (default :func:`default_scale`; see :func:`image_scale` for its limit).
+    The legend names what is drawn and goes in the corner hiding the least. The
+    file is written atomically.
     """
     cells = np.asarray(grid.cells)
     if cells.ndim != 2 or cells.size == 0:
@@ -233,11 +262,7 @@ def render_cloud(
     particles = np.asarray(particles_xy, dtype=float)
     if particles.ndim != 2 or particles.shape[1] not in (2, 3):
         raise ValueError(f"particles_xy must be (N, 2) or (N, 3), not shape {particles.shape}")
-    if scale is None:
-        scale = default_scale(grid.width, grid.height)
-    elif isinstance(scale, bool) or int(scale) != scale or scale < 1:
-        raise ValueError(f"scale must be a whole number of pixels per cell >= 1, not {scale!r}")
-    scale = int(scale)
+    scale = image_scale(grid, scale)
 
     shades = Image.fromarray(map_shades(cells))
     size = (grid.width * scale, grid.height * scale)

@@ -12,6 +12,7 @@ LDS-01, 1 cm for the SICK LMS in its 80 m mode), which also keeps logs small.
 
 from __future__ import annotations
 
+import io
 import math
 import os
 from collections.abc import Sequence
@@ -19,10 +20,24 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from maprecog.config import read_small_file
 from maprecog.errors import ConfigError
 from maprecog.grid import FREE, OCCUPIED, OccupancyGrid
 from maprecog.kernels.raycast import cast_scan
 from maprecog.scans import Scan, ScanGeometry
+
+# Physical bounds of a simulation, and its size: the scans (and their readings)
+# are all held in memory before the log is written.
+MAX_SPEED = 50.0  # m/s (180 km/h)
+MAX_ANGULAR_SPEED = 50.0  # rad/s (8 turns a second)
+MAX_RATE_HZ = 1000.0  # scans a second
+MAX_RANGE = 1e4  # m: range_max, as the scan readers allow
+MAX_BEAMS = 100_000  # beams a scan, as the scan readers allow
+MAX_SCANS = 1_000_000
+MAX_READINGS = 20_000_000  # scans x beams: about 1 GB while the noise is drawn
+MAX_WAYPOINTS_BYTES = 1 << 24  # a waypoints file of 16 MB holds some 500 000 waypoints
+MAX_ODOM_DRIFT = 1.0  # odometry error as a fraction of the motion
+MAX_COORDINATE = 1e6  # m: |x| and |y| of a waypoint, and a rectangle's sides
 
 
 @dataclass(frozen=True)
@@ -76,8 +91,8 @@ def lidar_preset(
     geo = base.geometry
     if beams is not None or fov_deg is not None:
         n = geo.n_beams if beams is None else int(beams)
-        if n < 1:
-            raise ConfigError(f"beams must be at least 1, got {n}")
+        if not 1 <= n <= MAX_BEAMS:
+            raise ConfigError(f"beams must be 1 to {MAX_BEAMS}, got {n}")
         if fov_deg is None:
             fov = geo.angle_increment * (geo.n_beams if _full_circle(geo) else geo.n_beams - 1)
         else:
@@ -90,13 +105,12 @@ def lidar_preset(
             geo = replace(geo, angle_min=0.0, angle_increment=0.0, n_beams=1)
         else:
             geo = replace(geo, angle_min=-fov / 2.0, angle_increment=fov / (n - 1), n_beams=n)
-    if range_min is not None:
-        geo = replace(geo, range_min=float(range_min))
-    if range_max is not None:
-        geo = replace(geo, range_max=float(range_max))
-    _check_geometry(geo)
+    range_min = geo.range_min if range_min is None else float(range_min)
+    range_max = geo.range_max if range_max is None else float(range_max)
+    _check_range_limits(range_min, range_max)
+    geo = replace(geo, range_min=range_min, range_max=range_max)
     rate = base.rate_hz if rate_hz is None else float(rate_hz)
-    _check_positive("rate", rate)
+    _check_positive("rate", rate, MAX_RATE_HZ, "Hz")
     return replace(base, geometry=geo, rate_hz=rate)
 
 
@@ -105,20 +119,31 @@ def _full_circle(geo: ScanGeometry) -> bool:
 
 
 def _check_geometry(geo: ScanGeometry) -> None:
-    if not (math.isfinite(geo.range_min) and geo.range_min >= 0.0):
-        raise ConfigError(f"range_min must be a finite number >= 0, got {geo.range_min}")
-    if not (math.isfinite(geo.range_max) and geo.range_max > geo.range_min):
+    _check_range_limits(geo.range_min, geo.range_max)
+    if not 1 <= geo.n_beams <= MAX_BEAMS:
+        raise ConfigError(f"the laser needs 1 to {MAX_BEAMS} beams, got {geo.n_beams}")
+
+
+def _check_range_limits(range_min: float, range_max: float) -> None:
+    """0 <= range_min < range_max <= MAX_RANGE, also in float32 (the sensor model's)."""
+    if not (math.isfinite(range_min) and 0.0 <= range_min < MAX_RANGE):
+        raise ConfigError(f"range_min must be a number in [0, {MAX_RANGE:g}) m, got {range_min}")
+    if not (
+        math.isfinite(range_max)
+        and range_min < range_max <= MAX_RANGE
+        and np.float32(range_min) < np.float32(range_max)
+    ):
         raise ConfigError(
-            f"range_max must be finite and greater than range_min ({geo.range_min}), "
-            f"got {geo.range_max}"
+            f"range_max must be greater than range_min ({range_min}) and at most "
+            f"{MAX_RANGE:g} m, got {range_max}"
         )
-    if geo.n_beams < 1:
-        raise ConfigError(f"the laser needs at least 1 beam, got {geo.n_beams}")
 
 
-def _check_positive(what: str, value: float) -> None:
-    if not (math.isfinite(value) and value > 0.0):
-        raise ConfigError(f"{what} must be a finite number > 0, got {value}")
+def _check_positive(what: str, value: float, most: float = math.inf, unit: str = "") -> None:
+    """``value`` is finite, > 0 and at most ``most``; else ConfigError naming ``what``."""
+    if not (math.isfinite(value) and 0.0 < value <= most):
+        bound = "" if math.isinf(most) else f" and at most {most:g}{' ' + unit if unit else ''}"
+        raise ConfigError(f"{what} must be a finite number > 0{bound}, got {value}")
 
 
 def _check_probability(what: str, value: float) -> None:
@@ -134,8 +159,8 @@ def rectangle_waypoints(
     Returns (5, 3) waypoints (x, y, theta) starting and ending at the start pose; each
     theta is the heading the robot leaves that corner with, the last the start heading.
     """
-    _check_positive("rectangle length", length)
-    _check_positive("rectangle width", width)
+    _check_positive("rectangle length", length, MAX_COORDINATE, "m")
+    _check_positive("rectangle width", width, MAX_COORDINATE, "m")
     c, s = math.cos(start_theta), math.sin(start_theta)
     ahead = np.array([c, s]) * length
     left = np.array([-s, c]) * width
@@ -152,11 +177,17 @@ def read_waypoints(path: str | os.PathLike[str]) -> np.ndarray:
     """Waypoints from a CSV file: header ``x,y`` or ``x,y,theta``, metres and radians.
 
     Lines starting with ``#`` and blank lines are skipped. Returns (N, 3) float64;
-    theta is NaN where the file has none (no column, or an empty field).
+    theta is NaN where the file has none (no column, or an empty field). The file
+    must be a regular file of at most MAX_WAYPOINTS_BYTES.
     """
+    data = read_small_file(path, MAX_WAYPOINTS_BYTES, "waypoints file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError("is not a text file (not UTF-8)", path=path) from None
     header: list[str] | None = None
     rows: list[tuple[float, float, float]] = []
-    with open(path, encoding="utf-8") as handle:
+    with io.StringIO(text, newline=None) as handle:
         for number, raw in enumerate(handle, start=1):
             line = raw.strip()
             if not line or line.startswith("#"):
@@ -192,6 +223,12 @@ def read_waypoints(path: str | os.PathLike[str]) -> np.ndarray:
                     raise ConfigError(
                         f"{name} must be finite, got {text!r}", path=path, line=number
                     )
+                if name != "theta" and abs(value) > MAX_COORDINATE:
+                    raise ConfigError(
+                        f"{name} must be within ±{MAX_COORDINATE:g} m, got {text!r}",
+                        path=path,
+                        line=number,
+                    )
                 values.append(value)
             if len(values) == 2:
                 values.append(math.nan)
@@ -220,18 +257,21 @@ def _as_waypoints(trajectory: Sequence[Sequence[float]] | np.ndarray) -> np.ndar
         raise ConfigError(f"need at least 2 waypoints, got {arr.shape[0]}")
     if arr.shape[1] == 2:
         arr = np.column_stack([arr, np.full(arr.shape[0], math.nan)])
-    if not np.all(np.isfinite(arr[:, :2])):
-        raise ConfigError("waypoint coordinates must be finite")
+    if not np.all(np.abs(arr[:, :2]) <= MAX_COORDINATE):
+        raise ConfigError(
+            f"waypoint coordinates must be finite numbers within ±{MAX_COORDINATE:g} m"
+        )
     return arr
 
 
 def _cell_state(grid: OccupancyGrid, mx: np.ndarray, my: np.ndarray) -> np.ndarray:
     """Per map-frame point: 0 free, 1 occupied, 2 unknown, 3 outside the map."""
-    col = np.floor(mx / grid.resolution).astype(np.int64)
-    row = np.floor(my / grid.resolution).astype(np.int64)
+    col = np.floor(mx / grid.resolution)
+    row = np.floor(my / grid.resolution)
+    # Compared as floats: a point far off the map has no int64 cell index.
     inside = (col >= 0) & (row >= 0) & (col < grid.width) & (row < grid.height)
     state = np.full(mx.shape, 3, dtype=np.int64)
-    values = grid.cells[row[inside], col[inside]]
+    values = grid.cells[row[inside].astype(np.int64), col[inside].astype(np.int64)]
     state[inside] = np.where(values == FREE, 0, np.where(values == OCCUPIED, 1, 2))
     return state
 
@@ -410,23 +450,27 @@ def simulate_log(
         _check_geometry(lidar)
         lidar = Lidar("custom", lidar, rate_hz=5.0, range_decimals=4)
     rate = lidar.rate_hz if rate_hz is None else float(rate_hz)
-    _check_positive("rate", rate)
-    _check_positive("speed", speed)
-    _check_positive("angular speed", angular_speed)
-    if not (math.isfinite(range_noise_sd) and range_noise_sd >= 0.0):
-        raise ConfigError(f"range noise must be a finite number >= 0, got {range_noise_sd}")
+    _check_positive("rate", rate, MAX_RATE_HZ, "Hz")
+    _check_positive("speed", speed, MAX_SPEED, "m/s")
+    _check_positive("angular speed", angular_speed, MAX_ANGULAR_SPEED, "rad/s")
+    if not 0.0 <= range_noise_sd <= MAX_RANGE:
+        raise ConfigError(
+            f"range noise must be a number in [0, {MAX_RANGE:g}] m, got {range_noise_sd}"
+        )
     _check_probability("dropout probability", dropout_prob)
     _check_probability("short-reading probability", short_prob)
     if not isinstance(rng_seed, int | np.integer) or rng_seed < 0:
         raise ConfigError(f"seed must be an integer >= 0, got {rng_seed!r}")
-    if len(odom_drift) != 2 or not all(math.isfinite(d) and d >= 0.0 for d in odom_drift):
-        raise ConfigError(f"odometry drift must be two numbers >= 0, got {tuple(odom_drift)}")
+    if len(odom_drift) != 2 or not all(0.0 <= d <= MAX_ODOM_DRIFT for d in odom_drift):
+        raise ConfigError(
+            f"odometry drift must be two numbers in [0, {MAX_ODOM_DRIFT:g}], "
+            f"got {tuple(odom_drift)}"
+        )
 
     wps = _as_waypoints(trajectory)
     check_path(grid, wps)
     legs, ends = _plan(wps, speed, angular_speed)
-    # The last scan is taken once the robot has stopped at the final pose.
-    n_scans = int(math.ceil(ends[-1] * rate - 1e-9)) + 1
+    n_scans = scan_count(float(ends[-1]), rate, lidar.geometry.n_beams)
     times = np.arange(n_scans, dtype=np.float64) / rate
     gt = _poses_at(legs, ends, times)
     mx, my, mth = grid.world_to_map(gt[:, 0], gt[:, 1], gt[:, 2])
@@ -447,6 +491,24 @@ def simulate_log(
         )
         for k in range(n_scans)
     ]
+
+
+def scan_count(duration: float, rate: float, n_beams: int) -> int:
+    """Scans of a drive of ``duration`` s at ``rate`` Hz, refused beyond the size limits.
+
+    The last scan is taken once the robot has stopped at the final pose. The
+    count is estimated before anything is allocated: more than MAX_SCANS scans,
+    or MAX_READINGS readings, is a ConfigError with the figures.
+    """
+    scans = duration * rate
+    readings = scans * n_beams
+    if not (math.isfinite(readings) and scans < MAX_SCANS and readings < MAX_READINGS):
+        raise ConfigError(
+            f"the drive takes {duration:.4g} s, so {scans:.4g} scans of {n_beams} beams "
+            f"({readings:.4g} readings); a simulation may have at most {MAX_SCANS} scans and "
+            f"{MAX_READINGS} readings: drive faster, scan less often or shorten the path"
+        )
+    return int(math.ceil(scans - 1e-9)) + 1
 
 
 def _cast_all(grid: OccupancyGrid, poses: np.ndarray, geo: ScanGeometry) -> np.ndarray:

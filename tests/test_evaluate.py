@@ -183,3 +183,28 @@ def test_cli_plots_one_figure_per_log_and_likelihood(tmp_path):
     assert names == [
         f"study.{v}.png" for v in sorted(["full", "covariance", "invalid", "evidence"])
     ]
+
+
+def test_a_warning_raised_while_a_log_runs_is_that_logs_warning(monkeypatch):
+    import warnings
+
+    import maprecog.evaluate as evaluation
+
+    def warning_recognise(*args, **kwargs):
+        warnings.warn("overflow encountered in cast", RuntimeWarning, stacklevel=1)
+        return recognise(*args, **kwargs)
+
+    monkeypatch.setattr(evaluation, "recognise", warning_recognise)
+    study = str(REPO / "scans" / "study.csv")
+    with warnings.catch_warnings(record=True) as escaped:
+        result = evaluate([MAPS], [study], RunParams(), workers=1)
+    assert result.warnings[study] == ["overflow encountered in cast"]
+    assert escaped == []
+
+
+def test_evaluate_refuses_more_worker_processes_than_its_limit():
+    from maprecog.errors import ConfigError
+    from maprecog.evaluate import MAX_WORKERS
+
+    with pytest.raises(ConfigError, match=f"workers must be an integer in \\[0, {MAX_WORKERS}\\]"):
+        evaluate([MAPS], [str(REPO / "scans" / "study.csv")], RunParams(), workers=10**9)

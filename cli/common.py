@@ -5,14 +5,13 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
-import stat
 import sys
 from collections.abc import Iterable, Iterator
 
 import click
 
-from maprecog.config import special_file_kind
-from maprecog.errors import MaprecogError
+from maprecog.errors import MapError, MaprecogError
+from maprecog.io.files import read_regular, require_regular
 
 STDOUT_NAME = "<stdout>"
 STDIN_NAME = "<stdin>"
@@ -90,7 +89,7 @@ def writing_stdout() -> Iterator:
 
 
 def check_map_paths(paths: Iterable[str]) -> None:
-    """DataError for a map path (or a map YAML in a folder) that is not a regular file.
+    """MapError for a map path (or a map YAML in a folder) that is not a regular file.
 
     A FIFO would block the map reader forever and a device like /dev/zero would
     fill the memory, so they are refused before any reading. Missing paths are
@@ -100,7 +99,8 @@ def check_map_paths(paths: Iterable[str]) -> None:
 
     for path in paths:
         for yaml_path in _map_yaml_files(path):
-            _check_regular_file(yaml_path, "a map YAML file", MAX_YAML_BYTES)
+            if os.path.exists(yaml_path):
+                require_regular(yaml_path, "a map YAML file", MapError, MAX_YAML_BYTES)
 
 
 def _map_yaml_files(path: str) -> list[str]:
@@ -114,23 +114,6 @@ def _map_yaml_files(path: str) -> list[str]:
         return found
     nested = (os.path.join(path, name, f"{GENERIC_STEM}.yaml") for name in os.listdir(path))
     return sorted(p for p in nested if os.path.lexists(p))
-
-
-def _check_regular_file(path: str, what: str, max_bytes: int) -> None:
-    try:
-        info = os.stat(path)
-    except FileNotFoundError:
-        return
-    except OSError as err:
-        raise DataError(f"{path}: cannot read it ({err.strerror})") from None
-    if stat.S_ISDIR(info.st_mode):
-        raise DataError(f"{path}: is a folder, not {what}")
-    if not stat.S_ISREG(info.st_mode):
-        raise DataError(
-            f"{path}: is {special_file_kind(info.st_mode)}, not {what}; give a regular file"
-        )
-    if info.st_size > max_bytes:
-        raise DataError(f"{path}: is {info.st_size} bytes, more than {what} may be ({max_bytes})")
 
 
 def map_input_files(paths: Iterable[str]) -> Iterator[str]:
@@ -148,15 +131,12 @@ def map_input_files(paths: Iterable[str]) -> Iterator[str]:
 
 def _map_image(yaml_path: str) -> str | None:
     """The image a map YAML names, or None when it cannot be told (the map reader says why)."""
-    from maprecog.errors import MapError
     from maprecog.io.yamlfile import MAX_YAML_BYTES, load_yaml
 
     try:
-        if not os.path.isfile(yaml_path) or os.path.getsize(yaml_path) > MAX_YAML_BYTES:
-            return None
-        with open(yaml_path, "rb") as handle:
-            document, _ = load_yaml(handle.read(MAX_YAML_BYTES + 1), yaml_path, MapError)
-    except (OSError, MaprecogError):
+        data = read_regular(yaml_path, "a map YAML file", MapError, MAX_YAML_BYTES)
+        document, _ = load_yaml(data, yaml_path, MapError)
+    except MaprecogError:
         return None
     image = document.get("image") if isinstance(document, dict) else None
     if not isinstance(image, str) or not image:

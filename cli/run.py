@@ -74,6 +74,7 @@ def run(
 
         robot_scans | maprecog run --maps maps/ --scans - --jsonl
     """
+    from maprecog.io.csvlog import SkippedRows
     from maprecog.io.mapserver import read_maps
     from maprecog.io.registry import open_scans
     from maprecog.recognise import recognise
@@ -176,29 +177,3 @@ def draw_belief_plot(result, path, title: str) -> None:
         decided_at=result.steps,
         title=title,
     )
-
-
-class SkippedRows:
-    """The garbled rows a live stream skipped: how many, and the first few only.
-
-    Called with each row's error (the reader's ``on_bad_row``); an endless stream
-    of garbage keeps FIRST_KEPT errors, not all of them.
-    """
-
-    FIRST_KEPT = 5
-
-    def __init__(self) -> None:
-        self.count = 0
-        self.first: list = []
-
-    def __call__(self, error) -> None:
-        self.count += 1
-        if len(self.first) < self.FIRST_KEPT:
-            self.first.append(error)
-
-    def summary(self) -> str:
-        """The warning line: the count, then the first errors kept."""
-        text = f"skipped {self.count} garbled row(s) of the stream; the first: {self.first[0]}"
-        if len(self.first) > 1:
-            text += "; then: " + "; ".join(str(error) for error in self.first[1:])
-        return text

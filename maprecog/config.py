@@ -12,11 +12,11 @@ import dataclasses
 import math
 import numbers
 import os
-import stat
 from dataclasses import dataclass, field
 from statistics import NormalDist
 
 from maprecog.errors import ConfigError
+from maprecog.io.files import read_regular
 
 LASER_MODELS = ("likelihood_field", "beam", "likelihood_field_prob")
 MOTION_MODELS = ("differential", "omnidirectional")
@@ -446,69 +446,8 @@ def read_params_file(path: str | os.PathLike[str], base: AmclParams | None = Non
     from maprecog.io.yamlfile import MAX_YAML_BYTES, load_yaml
 
     name = os.fspath(path)
-    values, _ = load_yaml(read_small_file(name, MAX_YAML_BYTES, "params file"), name, ConfigError)
+    data = read_regular(name, "a params file", ConfigError, MAX_YAML_BYTES)
+    values, _ = load_yaml(data, name, ConfigError)
     if not isinstance(values, dict):
         raise ConfigError("params file must be a mapping of AMCL parameters", path=name)
     return amcl_params_from_mapping(values, source=name, base=base)
-
-
-def read_small_file(path: str | os.PathLike[str], limit: int, what: str) -> bytes:
-    """The bytes of a file the user hands in (``what``: "params file"), at most ``limit``.
-
-    ConfigError naming the file unless it is a regular file of at most
-    ``limit`` bytes. It is opened without blocking, so a FIFO is refused instead
-    of waited on, and read no further than the limit, so a device such as
-    /dev/zero never fills the memory.
-    """
-    name = os.fspath(path)
-    try:
-        fd = os.open(name, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-    except FileNotFoundError:
-        raise ConfigError(f"{what} not found; check the path", path=name) from None
-    except OSError as err:
-        raise ConfigError(f"cannot open the {what} ({err.strerror})", path=name) from None
-    try:
-        info = os.fstat(fd)
-        if stat.S_ISDIR(info.st_mode):
-            raise ConfigError(f"is a folder, not a {what}", path=name)
-        if not stat.S_ISREG(info.st_mode):
-            raise ConfigError(
-                f"is {special_file_kind(info.st_mode)}, not a regular file; give a {what}",
-                path=name,
-            )
-        if info.st_size > limit:
-            raise ConfigError(
-                f"is {info.st_size} bytes, more than a {what} may be ({limit})", path=name
-            )
-        data = _read_at_most(fd, limit + 1)
-    except OSError as err:
-        raise ConfigError(f"cannot read the {what} ({err.strerror})", path=name) from None
-    finally:
-        os.close(fd)
-    if len(data) > limit:
-        raise ConfigError(f"is more than {limit} bytes, more than a {what} may be", path=name)
-    return data
-
-
-def special_file_kind(mode: int) -> str:
-    """'a FIFO', 'a character device', ... for a file mode neither regular nor a folder's."""
-    kinds = (
-        (stat.S_ISFIFO, "a FIFO"),
-        (stat.S_ISCHR, "a character device"),
-        (stat.S_ISBLK, "a block device"),
-        (stat.S_ISSOCK, "a socket"),
-    )
-    return next((name for test, name in kinds if test(mode)), "a special file")
-
-
-def _read_at_most(fd: int, limit: int) -> bytes:
-    """Bytes from ``fd`` up to its end or ``limit`` bytes, whichever comes first."""
-    chunks = []
-    left = limit
-    while left > 0:
-        chunk = os.read(fd, min(left, 1 << 16))
-        if not chunk:
-            break
-        chunks.append(chunk)
-        left -= len(chunk)
-    return b"".join(chunks)

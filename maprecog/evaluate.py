@@ -18,7 +18,7 @@ import signal
 import statistics
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import active_children, get_context
@@ -34,6 +34,8 @@ from maprecog.results import Recognition, ranking
 
 # Most worker processes: each holds every map and its filters' buffers.
 MAX_WORKERS = 256
+# How often evaluate checks that no worker process has died while none finished (s).
+WORKER_POLL_SECONDS = 0.5
 
 
 @dataclass(frozen=True)
@@ -352,20 +354,22 @@ def _run_in_processes(
     try:
         futures = {pool.submit(_run_log, *job): job[0] for job in jobs}
         workers = set(active_children()) - others
-        for future in as_completed(futures):
-            log = futures[future]
-            try:
-                outcome = future.result()
-            except BrokenProcessPool:
-                pool.shutdown(wait=True)  # every worker has ended: their exit codes are known
+        log = jobs[0][0]
+        try:
+            for future in _as_completed(futures, workers):
+                log = futures[future]
+                outcomes[log] = _checked(future.result())
                 _drain(announced, started)
-                unfinished = [name for _, name in started if name not in outcomes] or [log]
-                dead = _logs_of_dead_workers(workers, started, outcomes)
-                raise _died(dead, unfinished) from None
-            outcomes[log] = _checked(outcome)
+                if on_log_done is not None:
+                    on_log_done(log)
+        except BrokenProcessPool:
+            for worker in workers:
+                worker.terminate()  # a no-op for the ones that have ended
+            pool.shutdown(wait=True)  # every worker has ended: their exit codes are known
             _drain(announced, started)
-            if on_log_done is not None:
-                on_log_done(log)
+            unfinished = [name for _, name in started if name not in outcomes] or [log]
+            dead = _logs_of_dead_workers(workers, started, outcomes)
+            raise _died(dead, unfinished) from None
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
         for worker in set(active_children()) - others:
@@ -376,6 +380,22 @@ def _run_in_processes(
         announced.close()
         announced.join_thread()
     return outcomes
+
+
+def _as_completed(futures, workers) -> Iterator:
+    """The futures as they complete; BrokenProcessPool as soon as a worker has died.
+
+    The pool notices a dead worker only when its manager thread wakes up, and on
+    CPython 3.11 a worker spawned after the thread began waiting is not among what
+    it waits on: with every other worker blocked (a log on a FIFO nobody writes)
+    it would never wake. So the workers' exit codes are polled here too.
+    """
+    pending = set(futures)
+    while pending:
+        done, pending = wait(pending, timeout=WORKER_POLL_SECONDS, return_when=FIRST_COMPLETED)
+        yield from done
+        if not done and any(worker.exitcode not in (None, 0) for worker in workers):
+            raise BrokenProcessPool("a worker process ended abruptly")
 
 
 def _drain(announced, started: list[tuple[int, str]]) -> None:

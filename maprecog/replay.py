@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import stat
 from array import array
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -35,6 +34,7 @@ from maprecog.belief import BeliefTracker, map_step
 from maprecog.config import PARTICLE_LIMIT, BeliefParams, RunParams
 from maprecog.errors import MaprecogError, ScanLogError
 from maprecog.grid import MAX_VARIANCE, QUATERNION_TOLERANCE, OccupancyGrid
+from maprecog.io.files import open_regular
 from maprecog.kernels.field import count_not_free
 from maprecog.results import Recognition, StepRecord
 from maprecog.scans import MAX_POSITION, MAX_YAW
@@ -79,7 +79,7 @@ def _numbers(path: Path, columns: int | None = None) -> _Numbers:
     values: array = array("d")
     lines: array = array("q")
     width = columns
-    with _open_run_file(path) as handle:
+    with open_regular(path, "a CSV file of numbers", ScanLogError) as handle:
         for number, text in _text_lines(handle, path):
             if not text or text.startswith("#"):
                 continue
@@ -104,35 +104,6 @@ def _numbers(path: Path, columns: int | None = None) -> _Numbers:
     return _Numbers(
         np.frombuffer(values, dtype=np.float64).reshape(len(lines), width), np.array(lines)
     )
-
-
-def _open_run_file(path: Path) -> BinaryIO:
-    """``path`` opened for reading if it is a regular file; a FIFO is never opened to block."""
-    try:
-        kind = _file_kind(os.stat(path).st_mode)
-        if kind is None:
-            descriptor = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-            kind = _file_kind(os.fstat(descriptor).st_mode)
-            if kind is None:
-                os.set_blocking(descriptor, True)
-                return os.fdopen(descriptor, "rb")
-            os.close(descriptor)
-    except OSError as err:
-        raise ScanLogError(f"cannot be read ({err.strerror})", path=path) from None
-    raise ScanLogError(f"is {kind}, not a regular file of numbers", path=path)
-
-
-def _file_kind(mode: int) -> str | None:
-    """What a file mode names, or None for a regular file."""
-    kinds = (
-        (stat.S_ISREG, None),
-        (stat.S_ISDIR, "a folder"),
-        (stat.S_ISFIFO, "a FIFO (named pipe)"),
-        (stat.S_ISCHR, "a character device"),
-        (stat.S_ISBLK, "a block device"),
-        (stat.S_ISSOCK, "a socket"),
-    )
-    return next((kind for test, kind in kinds if test(mode)), "not a regular file")
 
 
 def _text_lines(handle: BinaryIO, path: Path) -> Iterator[tuple[int, str]]:

@@ -20,9 +20,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from maprecog.config import read_small_file
 from maprecog.errors import ConfigError
 from maprecog.grid import FREE, OCCUPIED, OccupancyGrid
+from maprecog.io.files import read_regular
 from maprecog.kernels.raycast import cast_scan
 from maprecog.scans import Scan, ScanGeometry
 
@@ -180,7 +180,7 @@ def read_waypoints(path: str | os.PathLike[str]) -> np.ndarray:
     theta is NaN where the file has none (no column, or an empty field). The file
     must be a regular file of at most MAX_WAYPOINTS_BYTES.
     """
-    data = read_small_file(path, MAX_WAYPOINTS_BYTES, "waypoints file")
+    data = read_regular(path, "a waypoints file", ConfigError, MAX_WAYPOINTS_BYTES)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:

@@ -6,6 +6,7 @@ signals, closed streams) run in a subprocess with a timeout.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import signal
@@ -23,12 +24,12 @@ from click.testing import CliRunner
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from maprecog_cli.main import cli
-from maprecog_cli.run import SkippedRows
 
 from maprecog.config import PARTICLE_LIMIT, AmclParams, BeliefParams, RunParams
 from maprecog.errors import ConfigError
 from maprecog.evaluate import find_logs
 from maprecog.io.atomic import atomic_write
+from maprecog.io.csvlog import SkippedRows
 from maprecog.render import MAX_IMAGE_PIXELS, image_scale
 
 REPO = Path(__file__).resolve().parents[1]
@@ -628,9 +629,13 @@ def _holding(pids: list[int], path: Path) -> int | None:
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="needs /proc")
 def test_evaluate_names_the_log_of_a_worker_that_was_killed(tmp_path):
-    log = _copy(STUDY, tmp_path)
-    stuck = tmp_path / "stuck.csv"  # a FIFO: its worker waits on it until killed
+    # Two FIFOs: one worker reads "stuck" (its writer never writes) and is killed; the
+    # other waits for a writer of "waiting" until the broken pool stops it, so neither
+    # can finish first and the error can only name "stuck".
+    stuck = tmp_path / "stuck.csv"
+    log = str(tmp_path / "waiting.csv")
     os.mkfifo(stuck)
+    os.mkfifo(log)
     proc = subprocess.Popen(
         [
             *COMMAND,
@@ -647,6 +652,7 @@ def test_evaluate_names_the_log_of_a_worker_that_was_killed(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=True,  # so the finally below can stop its workers too
     )
     writer: list[int] = []
     opener = threading.Thread(target=lambda: writer.append(os.open(stuck, os.O_WRONLY)))
@@ -669,7 +675,8 @@ def test_evaluate_names_the_log_of_a_worker_that_was_killed(tmp_path):
             "out of memory?); evaluate it alone with --workers 1 to see why"
         ]
     finally:
-        proc.kill()
-        proc.communicate()
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)  # the workers hold the pipes open
+        proc.communicate(timeout=60)
         for fd in writer:
             os.close(fd)

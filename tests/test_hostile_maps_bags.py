@@ -653,7 +653,7 @@ def test_particles_file_that_is_a_fifo_is_refused_without_hanging(tmp_path):
     (folder / "covariance_1.csv").write_text(",".join(["0.1"] * 36) + "\n")
     _refused_in_process(
         ["replay", "--maps", REPO / "maps" / "study.yaml", f"study={folder}"],
-        f"{folder / 'particles_1.csv'}: is a FIFO (named pipe), not a regular file",
+        f"{folder / 'particles_1.csv'}: is a FIFO (named pipe), not a CSV file of numbers",
     )
 
 

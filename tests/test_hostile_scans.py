@@ -415,7 +415,7 @@ def test_a_stream_that_stops_in_its_first_row_has_no_results():
     assert "the log holds no complete scan" in line
 
 
-def test_skipped_rows_keep_a_count_and_the_first_error_only():
+def test_skipped_rows_keep_a_count_and_the_first_few_errors_only():
     skipped = SkippedRows()
     garbage = "1,2,3\n" * 100_000
     scans = list(
@@ -423,10 +423,10 @@ def test_skipped_rows_keep_a_count_and_the_first_error_only():
     )
     assert len(scans) == 1
     assert skipped.count == 100_000
-    assert skipped.first.line == 2
-    assert skipped.summary() == (
+    assert [error.line for error in skipped.first] == [2, 3, 4, 5, 6]
+    assert skipped.summary().startswith(
         "skipped 100000 garbled row(s) of the stream; the first: <stdin>:2: row has 3 fields "
-        "but the header has 11; every row needs one field per header column"
+        "but the header has 11; every row needs one field per header column; then: <stdin>:3: "
     )
     assert SkippedRows().summary() is None
 

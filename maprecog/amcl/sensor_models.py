@@ -201,7 +201,8 @@ class LikelihoodFieldProbModel(_FieldEndpoints):
 
     Beam skipping counts over the whole cloud, so this model is never split
     into chunks. Its scratch (particles x beams, float32) exists only with
-    ``do_beamskip`` and is sized for the cloud it scores.
+    ``do_beamskip`` and is sized for the cloud it scores and the beams the scan
+    selected (at most ``max_beams``), never for ``max_beams`` itself.
     """
 
     min_chunk = None
@@ -222,13 +223,14 @@ class LikelihoodFieldProbModel(_FieldEndpoints):
             params.beam_skip_error_threshold,
         )
         self.counts = np.empty(params.max_beams + 1, dtype=np.int64)
-        self.scratch = np.empty((0, params.max_beams + 1), dtype=np.float32)
+        self.scratch = np.empty((0, 0), dtype=np.float32)
 
     def score(self, cloud: ParticleSet, a: int, b: int) -> None:
-        p = self.params
-        n = b - a
-        if p.do_beamskip and self.scratch.shape[0] < n:
-            self.scratch = np.empty((n, p.max_beams + 1), dtype=np.float32)
+        n, beams = b - a, self.bx.size
+        if self.params.do_beamskip and (
+            self.scratch.shape[0] < n or self.scratch.shape[1] < beams
+        ):
+            self.scratch = np.empty((n, beams), dtype=np.float32)
         sensor.likelihood_field_prob(
             cloud.x[a:b], cloud.y[a:b], cloud.t[a:b], n, self.bx, self.by, self.log_field,
             self.inv_resolution, self.beam_skip, self.scratch, self.counts, cloud.loglik[a:b],

@@ -30,6 +30,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from maprecog.config import PARTICLE_LIMIT
 from maprecog.errors import ScanLogError
 from maprecog.grid import MAX_VARIANCE, QUATERNION_TOLERANCE
+from maprecog.io.files import NotRegularFileError, open_if_regular, read_regular, require_regular
 from maprecog.io.yamlfile import MAX_YAML_BYTES, load_yaml
 from maprecog.scans import MAX_BEAMS, MAX_POSITION, value_problem
 
@@ -48,6 +49,8 @@ TF_TOPIC = "/tf"
 TF_STATIC_TOPIC = "/tf_static"
 ROS1_MAGIC = b"#ROSBAG V2.0"
 ROS2_STORAGE_SUFFIXES = (".db3", ".mcap")
+BAG_FILE = "a bag file"
+"""What a bag file or a ROS 2 bag's storage file is called in messages."""
 
 MAX_MESSAGE_BYTES = 1 << 27
 """Largest serialized message read (128 MiB): a particle cloud of PARTICLE_LIMIT
@@ -76,7 +79,7 @@ def bag_path(source: str | os.PathLike[str]) -> Path:
     if stat.S_ISDIR(mode):
         _check_bag_folder(path)
         return path
-    _require_regular_file(path, mode)
+    require_regular(path, BAG_FILE, ScanLogError)
     if path.suffix.lower() in ROS2_STORAGE_SUFFIXES and (path.parent / "metadata.yaml").is_file():
         _check_bag_folder(path.parent)
         return path.parent
@@ -97,58 +100,33 @@ def _mode(path: Path) -> int | None:
         return None
 
 
-def _require_regular_file(path: Path, mode: int | None) -> None:
-    if mode is not None and not stat.S_ISREG(mode):
-        raise ScanLogError(
-            f"is {_kind(mode)}, not a bag file; a bag must be a regular file (save a stream "
-            "to a file first)",
-            path=path,
-        )
-
-
-def _kind(mode: int) -> str:
-    kinds = (
-        (stat.S_ISDIR, "a folder"),
-        (stat.S_ISFIFO, "a FIFO (named pipe)"),
-        (stat.S_ISCHR, "a character device"),
-        (stat.S_ISBLK, "a block device"),
-        (stat.S_ISSOCK, "a socket"),
-    )
-    return next((kind for test, kind in kinds if test(mode)), "not a regular file")
-
-
 def _check_bag_folder(folder: Path) -> None:
     """A ROS 2 bag folder: a sound metadata.yaml, and no storage file that is not regular."""
     metadata = folder / "metadata.yaml"
-    mode = _mode(metadata)
-    if mode is None:
+    if _mode(metadata) is None:
         raise ScanLogError(
             "is a folder without metadata.yaml; a ROS 2 bag folder has one", path=folder
         )
-    _require_regular_file(metadata, mode)
-    if os.stat(metadata).st_size > MAX_YAML_BYTES:
-        raise ScanLogError(
-            f"is larger than a bag's metadata may be ({MAX_YAML_BYTES} bytes)", path=metadata
-        )
+    load_yaml(
+        read_regular(metadata, "a bag's metadata file", ScanLogError, MAX_YAML_BYTES),
+        metadata,
+        ScanLogError,
+    )
     try:
-        load_yaml(metadata.read_bytes(), metadata, ScanLogError)
         entries = list(folder.iterdir())
     except OSError as err:
         raise ScanLogError(f"cannot read the bag ({err.strerror})", path=folder) from None
     for entry in entries:
-        if entry.suffix.lower() in ROS2_STORAGE_SUFFIXES:
-            _require_regular_file(entry, _mode(entry))
+        if entry.suffix.lower() in ROS2_STORAGE_SUFFIXES and _mode(entry) is not None:
+            require_regular(entry, BAG_FILE, ScanLogError)
 
 
 def has_ros1_magic(path: Path) -> bool:
     """Whether the regular file at ``path`` starts with the ROS 1 bag header."""
-    mode = _mode(path)
-    if mode is None or not stat.S_ISREG(mode):
-        return False
     try:
-        with open(path, "rb") as handle:
+        with open_if_regular(path) as handle:
             return handle.read(len(ROS1_MAGIC)) == ROS1_MAGIC
-    except OSError:
+    except (OSError, ValueError, NotRegularFileError):
         return False
 
 

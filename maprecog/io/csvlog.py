@@ -63,26 +63,32 @@ class TruncatedRowError(ScanLogError):
 
 
 class SkippedRows:
-    """The garbled rows a live stream skipped, in bounded memory: how many, and the first.
+    """The garbled rows a live stream skipped, in bounded memory: how many, and the first few.
 
     Give an instance as the reader's ``on_bad_row``; :meth:`summary` is the warning
-    to print at the end (None when no row was skipped). Only the first error is
-    kept, so an endless stream of garbage does not fill the memory.
+    to print at the end (None when no row was skipped). Only the first FIRST_KEPT
+    errors are kept, so an endless stream of garbage does not fill the memory.
     """
+
+    FIRST_KEPT = 5
 
     def __init__(self) -> None:
         self.count = 0
-        self.first: ScanLogError | None = None
+        self.first: list[ScanLogError] = []
 
     def __call__(self, error: ScanLogError) -> None:
         self.count += 1
-        if self.first is None:
-            self.first = error
+        if len(self.first) < self.FIRST_KEPT:
+            self.first.append(error)
 
     def summary(self) -> str | None:
-        if self.first is None:
+        """The warning line: the count, then the first errors kept; None if none was skipped."""
+        if not self.first:
             return None
-        return f"skipped {self.count} garbled row(s) of the stream; the first: {self.first}"
+        text = f"skipped {self.count} garbled row(s) of the stream; the first: {self.first[0]}"
+        if len(self.first) > 1:
+            text += "; then: " + "; ".join(str(error) for error in self.first[1:])
+        return text
 
 
 def read_csv_log(source: ScanSource, options=None) -> Iterator[Scan]:

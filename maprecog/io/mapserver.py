@@ -32,7 +32,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import stat
 import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -46,6 +45,7 @@ from PIL import Image, UnidentifiedImageError
 from maprecog.errors import ConfigError, MapError
 from maprecog.grid import FILTER_BYTES_PER_CELL, FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from maprecog.io.atomic import atomic_write
+from maprecog.io.files import NotRegularFileError, open_if_regular, read_regular
 from maprecog.io.yamlfile import MAX_YAML_BYTES, load_yaml
 from maprecog.scans import MAX_POSITION
 
@@ -354,7 +354,8 @@ def _origin_fits(origin: list[float]) -> bool:
 
 def _load_yaml(yaml_path: Path) -> tuple[dict, dict[str, int]]:
     """The YAML mapping, checked by load_yaml, and the 1-based line of each top-level key."""
-    document, root = load_yaml(_read_yaml_bytes(yaml_path), yaml_path, MapError)
+    data = read_regular(yaml_path, "a map YAML file", MapError, MAX_YAML_BYTES)
+    document, root = load_yaml(data, yaml_path, MapError)
     if document is None:
         raise MapError(
             "map YAML file is empty; it needs image, resolution, origin, negate, "
@@ -373,31 +374,6 @@ def _load_yaml(yaml_path: Path) -> tuple[dict, dict[str, int]]:
         if isinstance(key, yaml.ScalarNode)
     }
     return document, key_lines
-
-
-def _read_yaml_bytes(yaml_path: Path) -> bytes:
-    """The YAML file's bytes: a regular file of at most MAX_YAML_BYTES, never a FIFO or device."""
-    try:
-        with _open_regular_file(yaml_path) as handle:
-            size = os.fstat(handle.fileno()).st_size
-            if size > MAX_YAML_BYTES:
-                raise MapError(
-                    f"is {size} bytes, more than a map YAML file may be ({MAX_YAML_BYTES}); "
-                    "give the map's .yaml file, not its image",
-                    path=yaml_path,
-                )
-            return handle.read(MAX_YAML_BYTES + 1)
-    except FileNotFoundError as err:
-        raise MapError("map YAML file not found; check the path", path=yaml_path) from err
-    except _NotARegularFile as err:
-        if err.kind == _FOLDER:
-            raise MapError("is a folder, not a map YAML file", path=yaml_path) from None
-        raise MapError(
-            f"is {err.kind}, not a map YAML file; give the path of the map's .yaml file",
-            path=yaml_path,
-        ) from None
-    except (OSError, ValueError) as err:
-        raise MapError(f"cannot read map YAML file ({_reason(err)})", path=yaml_path) from err
 
 
 def _as_float(value: object) -> float | None:
@@ -434,50 +410,6 @@ def _shown_scalar(value: object) -> str:
     if isinstance(value, str) and _as_float(value) is not None:
         return value
     return repr(value)
-
-
-# --- files -------------------------------------------------------------------------------------
-
-_FOLDER = "a folder"
-
-
-class _NotARegularFile(Exception):
-    """The path names something that is not a regular file; ``kind`` says what it is."""
-
-    def __init__(self, kind: str) -> None:
-        super().__init__(kind)
-        self.kind = kind
-
-
-def _open_regular_file(path: Path) -> BinaryIO:
-    """``path`` opened for binary reading, if it is a regular file (symbolic links followed).
-
-    The file is opened without blocking and checked again once open, so a FIFO
-    never hangs the reader, even one put in place between the two checks.
-    Raises OSError (missing, no access) or _NotARegularFile.
-    """
-    _require_regular(os.stat(path).st_mode)
-    descriptor = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-    try:
-        _require_regular(os.fstat(descriptor).st_mode)
-        os.set_blocking(descriptor, True)
-        return os.fdopen(descriptor, "rb")
-    except BaseException:
-        os.close(descriptor)
-        raise
-
-
-def _require_regular(mode: int) -> None:
-    if stat.S_ISREG(mode):
-        return
-    kinds = (
-        (stat.S_ISDIR, _FOLDER),
-        (stat.S_ISFIFO, "a FIFO (named pipe)"),
-        (stat.S_ISCHR, "a character device"),
-        (stat.S_ISBLK, "a block device"),
-        (stat.S_ISSOCK, "a socket"),
-    )
-    raise _NotARegularFile(next((kind for test, kind in kinds if test(mode)), "not a file"))
 
 
 def _reason(err: Exception) -> str:
@@ -526,13 +458,13 @@ def _open_image(meta: _Metadata, yaml_path: Path) -> BinaryIO:
     if os.path.realpath(path) == os.path.realpath(yaml_path):
         raise fail("'image' names this YAML file itself; point it at the map picture (map.pgm)")
     try:
-        return _open_regular_file(path)
+        return open_if_regular(path)
     except FileNotFoundError:
         raise fail(
             f"image file '{path}' not found; 'image' is taken relative to the YAML file's "
             "folder unless it is an absolute path"
         ) from None
-    except _NotARegularFile as err:
+    except NotRegularFileError as err:
         raise fail(
             f"image file '{path}'{_target(path)} is {err.kind}, not a regular file; point 'image' "
             "at the map picture"

@@ -32,7 +32,7 @@ from maprecog.io.amcl_run import AmclSample, read_amcl_run
 from maprecog.io.bag_writer import write_amcl_run, write_rosbag
 from maprecog.io.bagfiles import bag_typestore
 from maprecog.io.csvlog import read_csv_log
-from maprecog.io.mapserver import read_map, write_map
+from maprecog.io.mapserver import read_map, read_maps, write_map
 from maprecog.io.rosbag import read_rosbag
 from maprecog.replay import read_authors_folder
 
@@ -718,3 +718,17 @@ def test_recorded_folder_values_are_read_right(tmp_path):
     np.testing.assert_allclose(update.particles, [[1.5, -2.0, yaw]], atol=1e-12)
     assert update.covariance.shape == (6, 6) and update.covariance[5, 5] == 0.1
     assert update.pose == (3.0, 4.0, 0.25)
+
+
+def test_a_set_of_maps_too_big_together_is_refused_at_the_map_that_crosses_the_limit(
+    tmp_path, monkeypatch
+):
+    cells = np.zeros((40, 30), dtype=np.int8)
+    grid = OccupancyGrid("m", cells, 0.05, (0.0, 0.0, 0.0))
+    paths = [write_map(grid, tmp_path / f"m{i}.yaml") for i in range(3)]
+    per_map = 40 * 30 * FILTER_BYTES_PER_CELL
+    monkeypatch.setattr(mapserver, "MAX_MAPS_BYTES", 2 * per_map)
+    assert len(read_maps(paths[:2])) == 2
+    with pytest.raises(MapError) as caught:
+        read_maps(paths)
+    assert str(caught.value).startswith(f"{paths[2]}: the 3 maps read so far need about")

@@ -90,6 +90,10 @@ MAX_MAP_BYTES = 2_000_000_000
 About 74 M cells of an 8-bit PGM (8,600 x 8,600 cells), ten times the largest
 Radish map. A larger map is refused from its image header, before it is decoded.
 """
+MAX_MAPS_BYTES = 8_000_000_000
+"""Most memory the filter tables of all the maps of one run may need together: a
+third of a 24 GB machine, and 60 times what the eight Radish building maps need. The
+maps are read one by one, so a set over it is refused before the next is read."""
 # Bytes per cell that decoding takes beyond the file's own bytes, by how the image is decoded:
 # binary PGM: the int8 cells and their flipped copy; plain PGM: a Python token and int per
 # sample; Pillow grey: its raster, the array copy and the cells; 16-bit: an int64 copy on
@@ -197,7 +201,19 @@ def read_maps(paths: PathArg | Iterable[PathArg]) -> list[OccupancyGrid]:
                 "file names and must be unique, so rename one of them",
                 path=path,
             )
-    return [read_map(path) for path in unique.values()]
+    grids, needed = [], 0
+    for path in unique.values():
+        grid = read_map(path)
+        needed += grid.cells.size * FILTER_BYTES_PER_CELL
+        if needed > MAX_MAPS_BYTES:
+            raise MapError(
+                f"the {len(grids) + 1} maps read so far need about {needed / 1e9:.1f} GB of "
+                f"memory for their filters; the limit for one run is {MAX_MAPS_BYTES / 1e9:g} "
+                "GB, so give fewer maps or coarser ones",
+                path=path,
+            )
+        grids.append(grid)
+    return grids
 
 
 def write_map(grid: OccupancyGrid, yaml_path: PathArg, mode: str = "trinary") -> Path:

@@ -49,7 +49,8 @@ def test_json_document_has_the_documented_fields():
     step = doc["history"][0]
     assert set(step) >= {"step", "stamp", "beliefs"}
     assert set(step["maps"]["study"]) >= {"f", "cov_norm", "particles"}
-    assert sum(doc["ranking"][i]["belief"] for i in range(6)) == pytest.approx(1.0)
+    maps_belief = sum(doc["ranking"][i]["belief"] for i in range(6))
+    assert maps_belief + doc["none"] == pytest.approx(1.0)
 
 
 def test_same_seed_gives_identical_json_across_thread_counts():

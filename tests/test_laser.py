@@ -29,7 +29,10 @@ def reference(ranges, geometry: ScanGeometry, params: AmclParams):
     n = geometry.n_beams
     step = max((n - 1) // (params.max_beams - 1), 1)
     range_min = max(f32(geometry.range_min), params.laser_min_range)
-    range_max = params.laser_max_range if params.laser_max_range > 0 else f32(geometry.range_max)
+    # amcl_node: a laser_max_range > 0 caps the scan's range_max (std::min in float).
+    range_max = f32(geometry.range_max)
+    if params.laser_max_range > 0:
+        range_max = min(range_max, f32(params.laser_max_range))
     lx, ly, lyaw = params.laser_pose
     model, ends = [], []
     for i in range(0, n, step):

@@ -15,10 +15,18 @@ from maprecog.scans import ScanGeometry
 
 
 def model_range_limits(params: AmclParams, geometry: ScanGeometry) -> tuple[float, float]:
-    """(range_min, range_max) the sensor model uses, as nav2 derives them (float32 limits)."""
+    """(range_min, range_max) the sensor model uses, as nav2 derives them (float32 limits).
+
+    As nav2's ``amcl_node``, the parameters only narrow the scan's own limits:
+    ``laser_max_range`` > 0 caps the scan's range_max (it never extends it, so a
+    no-return is scored as a reading at the sensor's limit) and ``laser_min_range``
+    > 0 raises its range_min.
+    """
     geometry = _as_float32(geometry)
     range_min = max(geometry.range_min, params.laser_min_range)
-    range_max = params.laser_max_range if params.laser_max_range > 0 else geometry.range_max
+    range_max = geometry.range_max
+    if params.laser_max_range > 0:
+        range_max = min(range_max, float(np.float32(params.laser_max_range)))
     return range_min, range_max
 
 

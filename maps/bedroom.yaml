@@ -1,7 +1,7 @@
 image: bedroom.pgm
 mode: trinary
 resolution: 0.05
-origin: [-0.4, -1.45, 0.0]
+origin: [-9.6, -5.15, 0.0]
 negate: 0
 occupied_thresh: 0.65
 free_thresh: 0.196

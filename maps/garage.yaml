@@ -1,7 +1,7 @@
 image: garage.pgm
 mode: trinary
 resolution: 0.05
-origin: [-0.4, -0.4, 0.0]
+origin: [-3.75, -1.85, 0.0]
 negate: 0
 occupied_thresh: 0.65
 free_thresh: 0.196

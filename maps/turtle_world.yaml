@@ -1,7 +1,7 @@
 image: turtle_world.pgm
 mode: trinary
 resolution: 0.05
-origin: [-3.0, -2.8, 0.0]
+origin: [-3.2, -2.9, 0.0]
 negate: 0
 occupied_thresh: 0.65
 free_thresh: 0.196

@@ -1,17 +1,23 @@
-"""Draw the paper's six test environments into maps/ and simulate one scan log each into scans/.
+"""Build the paper's six test environments into maps/ and simulate one scan log each into scans/.
 
-Four rooms of one apartment (bedroom, study, garage, dining room: same 0.15 m
-walls, similar sizes, different furniture) and two TurtleBot3 Gazebo worlds
-(turtle_world, obstacle_world), at 0.05 m/cell. Each log is the paper's drive:
-an LDS-01 TurtleBot3 going once round a 3 m x 1 m rectangle at 0.1 m/s. The
-output is deterministic: the same files on every run.
+Four rooms of the AWS RoboMaker small house (bedroom, study, garage, dining room),
+each cut from the house's public map the way a robot mapping from inside the room
+would see it; the TurtleBot3 world from its public map; and the obstacle world,
+drawn here because no public map of it exists. The maps keep the house's (and the
+TurtleBot3 world's) world frame, so a log's ground truth is in its map's frame.
+Each log is the paper's drive on the whole world map (the lidar sees through
+doorways, as in Gazebo): an LDS-01 TurtleBot3 going once round a 3 m x 1 m
+rectangle at 0.1 m/s. The sources and licences are in maps/NOTICE.md. The output is
+deterministic: the same files on every run.
 
-Usage: python scripts/make_environments.py [--preview DIR]  (writes under the repo root)
+Usage: python scripts/make_environments.py [--preview DIR]  (writes under the repo root;
+reads the public maps from ../shared/worlds)
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 import time
@@ -22,21 +28,244 @@ from pathlib import Path
 import numpy as np
 
 from maprecog.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
-from maprecog.io.mapserver import write_map
+from maprecog.io.mapserver import read_map, write_map
+from maprecog.kernels.raycast import cast_scan
 from maprecog.simulate import path_clearance, rectangle_waypoints, simulate_log
 
 REPO = Path(__file__).resolve().parents[1]
+WORLDS = REPO.parent / "shared" / "worlds"
+HOUSE_MAP = WORLDS / "aws-small-house" / "map.yaml"
+TURTLEBOT3_MAP = WORLDS / "turtlebot3-world" / "map.yaml"
 RES = 0.05  # m/cell
-WALL = 0.15  # apartment walls (m)
-GAZEBO_WALL = 0.10  # walls of the Gazebo worlds (m)
+GAZEBO_WALL = 0.10  # walls of the drawn obstacle world (m)
 MARGIN = 0.25  # unknown border kept around the known part of a map (m)
 MIN_CLEARANCE = 0.30  # the rectangle must stay this far from anything not free (m)
+
+# The mapping run that makes a room's map: an LDS-01 (3.5 m) scanning from every
+# VIEW_STEP of the room's free space the robot's body fits in.
+LIDAR_RANGE = 3.5  # m
+VIEW_BEAMS = 360
+VIEW_STEP = 0.10  # m between viewpoints
+ROBOT_RADIUS = 0.15  # m: a viewpoint keeps this from anything not free (TurtleBot3 Burger 0.105 m)
+START_STEP = 0.10  # m between the start poses tried for the rectangle drive
+# Among the pillars of the TurtleBot3 world no 3 m x 1 m loop keeps MIN_CLEARANCE: the
+# best found (also searching every 0.05 m) passes 0.22 m from a pillar, twice the
+# TurtleBot3 Burger's 0.105 m radius.
+TURTLE_WORLD_CLEARANCE = 0.20
 
 # Sensor and odometry noise of the logs (see maprecog.simulate.simulate_log).
 RANGE_NOISE_SD = 0.01
 DROPOUT_PROB = 0.005
 SHORT_PROB = 0.005
 ODOM_DRIFT = (0.03, 0.03)
+
+
+@dataclass(frozen=True)
+class RoomCut:
+    """A room of the house: the world rectangle (x0, y0, x1, y1, m) its free space lies in."""
+
+    rect: tuple[float, float, float, float]
+    features: str
+
+
+# Rectangles in the house's world frame (the furniture coordinates are those of the
+# house's Gazebo world file, listed in ../shared/worlds/README.md and maps/NOTICE.md).
+ROOMS: dict[str, RoomCut] = {
+    "bedroom": RoomCut(
+        (-9.5, -1.45, -2.55, 3.2),
+        "left wing above the wall at y = -1.5: bed (-6.17, 2.03) with two night stands, "
+        "reading desk (-8.99, 2.06), wardrobe (-3.15, 2.48)",
+    ),
+    "study": RoomCut(
+        (-9.5, -5.8, -2.55, -1.55),
+        "left wing below the wall at y = -1.5: second TV (-6.20, -1.39) on that wall, "
+        "a chair (-8.27, -4.50)",
+    ),
+    "garage": RoomCut(
+        (-2.4, 1.85, 4.6, 5.6),
+        "top middle, above the folding doors at y = 1.84 (x -2.46 and 4.67): dumbbell "
+        "(2.51, 2.72), fitness equipment (3.48, 3.17), balcony table (-0.56, 4.11)",
+    ),
+    "dining_room": RoomCut(
+        (4.95, -5.8, 9.6, 3.3),
+        "right wing, right of the folding doors at x = 4.67 / 4.89: kitchen table with four "
+        "chairs (6.55, 0.95), refrigerator (8.70, -1.03), cooking bench, kitchen cabinet",
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Environment:
+    """A map, the world its log is simulated on, the start of the drive, and what it shows."""
+
+    grid: OccupancyGrid
+    world: OccupancyGrid
+    start: tuple[float, float, float]
+    features: str
+    min_clearance: float = MIN_CLEARANCE
+
+
+def cell_centres(grid: OccupancyGrid) -> tuple[np.ndarray, np.ndarray]:
+    """World x (per column) and y (per row) of the cell centres."""
+    xs = grid.origin[0] + (np.arange(grid.width) + 0.5) * grid.resolution
+    ys = grid.origin[1] + (np.arange(grid.height) + 0.5) * grid.resolution
+    return xs, ys
+
+
+def clearance_field(grid: OccupancyGrid, reach: float = 1.0) -> np.ndarray:
+    """Per cell, the distance (m) from its centre to the nearest cell that is not free,
+    centre to centre, capped at ``reach``; cells outside the grid count as not free."""
+    pad = int(math.ceil(reach / grid.resolution))
+    blocked = np.pad(grid.cells != FREE, pad, constant_values=True)
+    out = np.full(grid.cells.shape, reach)
+    h, w = grid.cells.shape
+    for dy in range(-pad, pad + 1):
+        for dx in range(-pad, pad + 1):
+            d = math.hypot(dx, dy) * grid.resolution
+            if d >= reach:
+                continue
+            hit = blocked[pad + dy : pad + dy + h, pad + dx : pad + dx + w]
+            out[hit] = np.minimum(out[hit], d)
+    return out
+
+
+def in_rect(grid: OccupancyGrid, rect: tuple[float, float, float, float]) -> np.ndarray:
+    """Mask of the cells whose centres lie inside the world rectangle."""
+    xs, ys = cell_centres(grid)
+    x0, y0, x1, y1 = rect
+    return ((ys > y0) & (ys < y1))[:, None] & ((xs > x0) & (xs < x1))[None, :]
+
+
+def viewpoints(grid: OccupancyGrid, region: np.ndarray, clearance: np.ndarray) -> np.ndarray:
+    """(N, 2) map-frame positions (m) every VIEW_STEP on the region's cells the robot fits on."""
+    stride = round(VIEW_STEP / grid.resolution)
+    ok = region & (clearance >= ROBOT_RADIUS)
+    sub = np.zeros_like(ok)
+    sub[::stride, ::stride] = True
+    rows, cols = np.nonzero(ok & sub)
+    return np.column_stack([(cols + 0.5) * grid.resolution, (rows + 0.5) * grid.resolution])
+
+
+def seen_cells(grid: OccupancyGrid, points: np.ndarray) -> np.ndarray:
+    """Mask of the cells a LIDAR_RANGE lidar sees from the points: every cell its beams
+    cross, and the first cell that is not free where a beam stops."""
+    blocking = np.ascontiguousarray(grid.cells != FREE, dtype=np.uint8)
+    bearings = np.arange(VIEW_BEAMS) * (2.0 * math.pi / VIEW_BEAMS)
+    dirs = np.column_stack([np.cos(bearings), np.sin(bearings)])
+    steps = np.arange(0.0, LIDAR_RANGE + grid.resolution, grid.resolution / 2.0)
+    seen = np.zeros(grid.cells.shape, dtype=bool)
+    for px, py in points:
+        ranges = cast_scan(blocking, grid.resolution, px, py, 0.0, bearings, LIDAR_RANGE)
+        stop = np.where(ranges < LIDAR_RANGE, ranges + 1e-3 * grid.resolution, LIDAR_RANGE)
+        reach = steps[None, :] < stop[:, None] + grid.resolution / 2.0  # up to stop, clipped to it
+        ts = np.minimum(steps[None, :], stop[:, None])
+        cols = np.floor((px + ts * dirs[:, :1]) / grid.resolution).astype(np.int64)[reach]
+        rows = np.floor((py + ts * dirs[:, 1:]) / grid.resolution).astype(np.int64)[reach]
+        inside = (cols >= 0) & (rows >= 0) & (cols < grid.width) & (rows < grid.height)
+        seen[rows[inside], cols[inside]] = True
+    return seen
+
+
+def crop_known(grid: OccupancyGrid, cells: np.ndarray, name: str) -> OccupancyGrid:
+    """``cells`` (on ``grid``'s raster) cut to the known cells plus MARGIN of unknown, with
+    the origin that keeps ``grid``'s world frame."""
+    rows, cols = np.nonzero(cells != UNKNOWN)
+    pad = round(MARGIN / grid.resolution)
+    r0, r1 = max(rows.min() - pad, 0), min(rows.max() + pad + 1, cells.shape[0])
+    c0, c1 = max(cols.min() - pad, 0), min(cols.max() + pad + 1, cells.shape[1])
+    origin = (
+        round(float(grid.origin[0] + c0 * grid.resolution), 6),
+        round(float(grid.origin[1] + r0 * grid.resolution), 6),
+        0.0,
+    )
+    out = np.ascontiguousarray(cells[r0:r1, c0:c1])
+    return OccupancyGrid(name=name, cells=out, resolution=grid.resolution, origin=origin)
+
+
+def room_map(house: OccupancyGrid, name: str, cut: RoomCut, clearance: np.ndarray):
+    """The room's map as a robot mapping from inside it makes it: what its lidar sees
+    of the house from the room's free space, doorways included; everything else unknown."""
+    region = in_rect(house, cut.rect) & (house.cells == FREE)
+    seen = seen_cells(house, viewpoints(house, region, clearance))
+    cells = np.where(seen, house.cells, UNKNOWN).astype(np.int8)
+    return crop_known(house, cells, name), region
+
+
+def rectangle_samples(starts: np.ndarray, step: float) -> np.ndarray:
+    """(S, P, 2) points every ``step`` along the rectangle drive from each start (x, y, theta)."""
+    corners = np.stack([rectangle_waypoints(*s)[:, :2] for s in starts])
+    pieces = []
+    for i in range(4):
+        n = max(2, int(math.ceil(math.dist(corners[0, i], corners[0, i + 1]) / step)) + 1)
+        f = np.linspace(0.0, 1.0, n)[None, :, None]
+        pieces.append(
+            corners[:, i : i + 1] + f * (corners[:, i + 1 : i + 2] - corners[:, i : i + 1])
+        )
+    return np.concatenate(pieces, axis=1)
+
+
+def best_start(grid: OccupancyGrid, region: np.ndarray, clearance: np.ndarray):
+    """The start pose (x, y, theta) whose rectangle drive stays on the region's cells and
+    keeps the most clearance; among equals the first in row-major order, heading 0
+    before pi/2, so the choice is deterministic."""
+    stride = round(START_STEP / grid.resolution)
+    rows, cols = np.nonzero(
+        region[::stride, ::stride] & (clearance[::stride, ::stride] >= MIN_CLEARANCE)
+    )
+    xs, ys = cell_centres(grid)
+    x, y = xs[cols * stride], ys[rows * stride]
+    if x.size == 0:
+        raise SystemExit(f"{grid.name}: no start pose keeps {MIN_CLEARANCE} m of clearance")
+    best, best_score = (0.0, 0.0, 0.0), -1.0
+    for theta in (0.0, math.pi / 2):
+        starts = np.column_stack([x, y, np.full(x.shape, theta)])
+        pts = rectangle_samples(starts, grid.resolution / 2.0)
+        c = np.floor((pts[..., 0] - grid.origin[0]) / grid.resolution).astype(np.int64)
+        r = np.floor((pts[..., 1] - grid.origin[1]) / grid.resolution).astype(np.int64)
+        inside = (c >= 0) & (r >= 0) & (c < grid.width) & (r < grid.height)
+        c, r = np.clip(c, 0, grid.width - 1), np.clip(r, 0, grid.height - 1)
+        score = np.where(inside & region[r, c], clearance[r, c], 0.0).min(axis=1)
+        k = int(np.argmax(score))
+        if score[k] > best_score:
+            best, best_score = (
+                (round(float(x[k]), 3), round(float(y[k]), 3), theta),
+                float(score[k]),
+            )
+    return best
+
+
+@functools.cache
+def house_with_clearance() -> tuple[OccupancyGrid, np.ndarray]:
+    """The whole house map and its clearance field, read and computed once."""
+    house = read_map(HOUSE_MAP)
+    return house, clearance_field(house)
+
+
+def house_room(name: str) -> Callable[[], Environment]:
+    """The builder of one room of the house."""
+
+    def build() -> Environment:
+        house, clearance = house_with_clearance()
+        cut = ROOMS[name]
+        grid, region = room_map(house, name, cut, clearance)
+        return Environment(grid, house, best_start(house, region, clearance), cut.features)
+
+    return build
+
+
+def turtle_world() -> Environment:
+    """The TurtleBot3 world's public map, cut to its known part."""
+    world = read_map(TURTLEBOT3_MAP)
+    grid = crop_known(world, world.cells, "turtle_world")
+    clearance = clearance_field(world)
+    region = world.cells == FREE
+    return Environment(
+        grid,
+        world,
+        best_start(world, region, clearance),
+        "the TurtleBot3 world (ROBOTIS): hexagonal arena with 3 x 3 pillars",
+        min_clearance=TURTLE_WORLD_CLEARANCE,
+    )
 
 
 class Sketch:
@@ -54,222 +283,35 @@ class Sketch:
         ys = y0 + (np.arange(height) + 0.5) * RES
         self.x, self.y = np.meshgrid(xs, ys)
 
-    def paint(self, mask: np.ndarray, value: int) -> None:
-        self.cells[mask] = value
-
     def box(self, x0: float, y0: float, x1: float, y1: float, value: int = OCCUPIED) -> None:
-        self.paint((self.x > x0) & (self.x < x1) & (self.y > y0) & (self.y < y1), value)
-
-    def rounded_box(self, x0: float, y0: float, x1: float, y1: float, r: float) -> None:
-        """Axis-aligned box with corners rounded to radius r (a car seen from the side)."""
-        cx = np.clip(self.x, x0 + r, x1 - r)
-        cy = np.clip(self.y, y0 + r, y1 - r)
-        self.paint((self.x - cx) ** 2 + (self.y - cy) ** 2 < r * r, OCCUPIED)
+        self.cells[(self.x > x0) & (self.x < x1) & (self.y > y0) & (self.y < y1)] = value
 
     def turned_box(self, cx: float, cy: float, w: float, h: float, deg: float) -> None:
         """A w x h box centred at (cx, cy), turned by deg degrees."""
         c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
         u = c * (self.x - cx) + s * (self.y - cy)
         v = -s * (self.x - cx) + c * (self.y - cy)
-        self.paint((np.abs(u) < w / 2) & (np.abs(v) < h / 2), OCCUPIED)
-
-    def disc(self, cx: float, cy: float, r: float, value: int = OCCUPIED) -> None:
-        self.paint((self.x - cx) ** 2 + (self.y - cy) ** 2 < r * r, value)
-
-    def hexagon(self, cx: float, cy: float, apothem: float, value: int = OCCUPIED) -> None:
-        """Regular hexagon with vertices on the x axis (flat top and bottom)."""
-        dx, dy = self.x - cx, self.y - cy
-        dist = np.abs(dy)
-        for deg in (30.0, 150.0):
-            a = math.radians(deg)
-            dist = np.maximum(dist, np.abs(math.cos(a) * dx + math.sin(a) * dy))
-        self.paint(dist < apothem, value)
-
-    def leg(self, x: float, y: float, size: float = RES) -> None:
-        """A square post of side ``size`` whose lower-left corner is (x, y)."""
-        self.box(x, y, x + size, y + size)
+        self.cells[(np.abs(u) < w / 2) & (np.abs(v) < h / 2)] = OCCUPIED
 
     def grid(self, name: str) -> OccupancyGrid:
         """The drawing cropped to its known cells plus MARGIN of unknown."""
-        rows, cols = np.nonzero(self.cells != UNKNOWN)
-        pad = round(MARGIN / RES)
-        r0, r1 = max(rows.min() - pad, 0), min(rows.max() + pad + 1, self.cells.shape[0])
-        c0, c1 = max(cols.min() - pad, 0), min(cols.max() + pad + 1, self.cells.shape[1])
-        origin = (round(float(self.x0 + c0 * RES), 6), round(float(self.y0 + r0 * RES), 6), 0.0)
-        cells = np.ascontiguousarray(self.cells[r0:r1, c0:c1])
-        return OccupancyGrid(name=name, cells=cells, resolution=RES, origin=origin)
+        whole = OccupancyGrid(
+            name=name, cells=self.cells, resolution=RES, origin=(self.x0, self.y0, 0.0)
+        )
+        return crop_known(whole, self.cells, name)
 
 
-class Room:
-    """A rectangular room with interior [0, w] x [0, h] and walls of thickness t outside it."""
-
-    def __init__(self, sketch: Sketch, w: float, h: float, t: float = WALL) -> None:
-        self.s, self.w, self.h, self.t = sketch, w, h, t
-        sketch.box(-t, -t, w + t, h + t, OCCUPIED)
-        sketch.box(0.0, 0.0, w, h, FREE)
-
-    def _side_box(self, side: str, u0: float, u1: float, v0: float, v1: float, value: int) -> None:
-        """Box in side coordinates: u along the wall, v outward from the interior face."""
-        w, h = self.w, self.h
-        boxes = {
-            "bottom": (u0, -v1, u1, -v0),
-            "top": (u0, h + v0, u1, h + v1),
-            "left": (-v1, u0, -v0, u1),
-            "right": (w + v0, u0, w + v1, u1),
-        }
-        self.s.box(*boxes[side], value)
-
-    def door(self, side: str, u0: float, u1: float, depth: float = 0.9, extra: float = 0.5) -> None:
-        """A doorway from u0 to u1 along ``side``, opening onto a walled piece of hallway
-        ``depth`` deep that reaches ``extra`` past the door on both ends."""
-        t = self.t
-        self._side_box(side, u0 - extra - t, u1 + extra + t, t, 2 * t + depth, OCCUPIED)
-        self._side_box(side, u0 - extra, u1 + extra, t, t + depth, FREE)
-        self._side_box(side, u0, u1, -RES, t + RES, FREE)
-
-    def recessed_door(self, side: str, u0: float, u1: float, panel: float = 0.05) -> None:
-        """A closed door (a garage door) set into the wall: a recess with a thin panel."""
-        self._side_box(side, u0, u1, 0.0, self.t - panel, FREE)
-
-
-def table(s: Sketch, x0: float, y0: float, x1: float, y1: float, leg: float = 0.10) -> None:
-    """A table as a 2D lidar under its top sees it: four legs inset 0.05 m."""
-    for lx in (x0 + 0.05, x1 - 0.05 - leg):
-        for ly in (y0 + 0.05, y1 - 0.05 - leg):
-            s.leg(lx, ly, leg)
-
-
-def chair(s: Sketch, x0: float, y0: float, size: float = 0.40) -> None:
-    """A chair seen at lidar height: four thin legs at the corners of a size x size seat."""
-    for lx in (x0, x0 + size - RES):
-        for ly in (y0, y0 + size - RES):
-            s.leg(lx, ly)
-
-
-def office_chair(s: Sketch, cx: float, cy: float) -> None:
-    """Five-star base: five leg ends on a 0.3 m circle and the central column."""
-    s.disc(cx, cy, 0.05)
-    for k in range(5):
-        a = math.radians(90.0 + 72.0 * k)
-        s.disc(cx + 0.3 * math.cos(a), cy + 0.3 * math.sin(a), 0.04)
-
-
-@dataclass(frozen=True)
-class Environment:
-    """A drawn map, the start pose of its rectangle drive, and what to say about it."""
-
-    grid: OccupancyGrid
-    start: tuple[float, float, float]
-    features: str
-    min_clearance: float = MIN_CLEARANCE
-
-
-def bedroom() -> Environment:
-    s = Sketch(-2.0, -2.0, 7.0, 7.0)
-    room = Room(s, 4.6, 4.0)
-    room.door("bottom", 3.50, 4.40)
-    s.box(1.80, 1.95, 3.40, 4.00)  # double bed, headboard on the top wall
-    s.box(1.30, 3.60, 1.75, 4.00)  # nightstands
-    s.box(3.45, 3.60, 3.90, 4.00)
-    s.box(0.00, 2.00, 0.60, 3.80)  # wardrobe on the left wall
-    s.box(4.15, 2.00, 4.60, 3.00)  # dresser on the right wall
-    s.disc(4.30, 1.40, 0.20)  # laundry basket
-    return Environment(
-        s.grid("bedroom"),
-        (0.50, 0.45, 0.0),
-        "4.6 x 4.0 m room; double bed, two nightstands, wardrobe, dresser, laundry basket; "
-        "door in the bottom wall onto a piece of hallway",
-    )
-
-
-def study() -> Environment:
-    s = Sketch(-2.0, -2.0, 7.0, 7.0)
-    room = Room(s, 4.4, 4.2)
-    room.door("top", 2.60, 3.50)
-    s.box(0.00, 0.60, 0.35, 3.60)  # bookshelves along the left wall
-    s.box(3.75, 1.40, 4.40, 1.85)  # desk: drawer pedestal ...
-    s.leg(3.75, 2.90)  # ... and the legs of its free end
-    s.leg(4.30, 2.90)
-    office_chair(s, 3.30, 2.30)
-    s.box(3.85, 0.00, 4.40, 0.50)  # filing cabinet
-    s.box(0.45, 3.35, 1.25, 4.15)  # armchair
-    s.disc(0.80, 2.60, 0.25)  # round side table (pedestal)
-    s.disc(1.50, 4.00, 0.12)  # floor lamp
-    return Environment(
-        s.grid("study"),
-        (2.60, 0.50, math.pi / 2),
-        "4.4 x 4.2 m room; bookshelves, desk (pedestal and legs) with an office chair, filing "
-        "cabinet, armchair, side table, floor lamp; door in the top wall",
-    )
-
-
-def garage() -> Environment:
-    s = Sketch(-2.0, -2.0, 7.0, 8.5)
-    room = Room(s, 4.6, 6.0)
-    room.recessed_door("bottom", 0.30, 2.90)  # closed up-and-over door
-    room.door("right", 0.60, 1.50)  # into the house
-    s.rounded_box(0.45, 0.90, 2.25, 5.20, 0.30)  # car
-    s.box(3.95, 4.00, 4.60, 5.80)  # workbench with cabinets
-    s.box(0.30, 5.60, 2.50, 6.00)  # shelving on the back wall
-    s.disc(3.20, 5.40, 0.30)  # wheelie bin
-    s.box(0.10, 1.50, 0.15, 3.20)  # bicycle against the left wall
-    return Environment(
-        s.grid("garage"),
-        (3.65, 0.60, math.pi / 2),
-        "4.6 x 6.0 m room; car, workbench, back-wall shelving, wheelie bin, bicycle; recessed "
-        "garage door in the bottom wall, door into the house in the right wall",
-    )
-
-
-def dining_room() -> Environment:
-    s = Sketch(-2.5, -2.0, 7.0, 7.0)
-    room = Room(s, 5.0, 4.4)
-    room.door("left", 1.70, 3.10, depth=1.2, extra=0.6)  # wide opening to the kitchen
-    room.door("top", 0.40, 1.30)
-    table(s, 2.00, 2.45, 3.60, 3.35)
-    for cx in (2.40, 3.20):
-        chair(s, cx - 0.20, 2.02)  # chairs on the near long side
-        chair(s, cx - 0.20, 3.38)  # and on the far long side
-    chair(s, 1.55, 2.70)  # chairs at the ends
-    chair(s, 3.65, 2.70)
-    s.box(2.00, 3.95, 3.80, 4.40)  # sideboard
-    s.box(4.55, 1.60, 5.00, 2.80)  # china cabinet
-    s.disc(4.60, 0.40, 0.20)  # potted plant
-    return Environment(
-        s.grid("dining_room"),
-        (0.80, 0.50, 0.0),
-        "5.0 x 4.4 m room; table (four legs) with six chairs (legs), sideboard, china cabinet, "
-        "potted plant; wide opening to the kitchen in the left wall, door in the top wall",
-    )
-
-
-def turtle_world() -> Environment:
-    s = Sketch(-3.5, -3.5, 3.5, 3.5)
-    apothem = 2.25  # 4.5 m across flats, vertices on the x axis as in the Gazebo model
-    s.hexagon(0.0, 0.0, apothem + WALL, OCCUPIED)
-    s.hexagon(0.0, 0.0, apothem, FREE)
-    radius = apothem / math.cos(math.radians(30.0))
-    for deg in (0.0, 60.0, 120.0, -60.0, -120.0):  # head, hands, feet; the tail corner is open
-        a = math.radians(deg)
-        s.hexagon(radius * math.cos(a), radius * math.sin(a), 0.30)
-    for px in (-1.1, 0.0, 1.1):
-        for py in (-1.1, 0.0, 1.1):
-            s.disc(px, py, 0.15)
-    # A 3 m x 1 m loop cannot keep 0.3 m from a 1.1 m grid of 0.15 m pillars: its ends sit
-    # 0.4 m past the outer columns at best (3 = 2 x 1.1 + 2 x 0.4), so 0.25 m is the most.
-    return Environment(
-        s.grid("turtle_world"),
-        (-1.50, -0.50, 0.0),
-        "hexagonal arena 4.5 m across flats (0.15 m walls), five corners cut by hexagonal "
-        "blocks, 3 x 3 pillars of radius 0.15 m spaced 1.1 m",
-        min_clearance=0.25,
-    )
+def walled_square(s: Sketch, size: float, wall: float) -> None:
+    """A size x size free interior at [0, size]^2 inside walls ``wall`` thick."""
+    s.box(-wall, -wall, size + wall, size + wall, OCCUPIED)
+    s.box(0.0, 0.0, size, size, FREE)
 
 
 def obstacle_world() -> Environment:
+    """Drawn after the paper's description: no public map of this world exists."""
     s = Sketch(-1.0, -1.0, 6.0, 6.0)
-    Room(s, 5.0, 5.0, GAZEBO_WALL)
-    # Room() puts the interior at [0, 5]^2; shift the boxes' frame so the centre is (2.5, 2.5).
+    walled_square(s, 5.0, GAZEBO_WALL)
+    # The interior is [0, 5]^2; the boxes are given from its centre (2.5, 2.5).
     boxes = [
         (0.0, -1.5, 1.2, 0.30, 0.0),  # inside the loop
         (-1.6, 0.3, 0.6, 0.6, 0.0),
@@ -282,18 +324,21 @@ def obstacle_world() -> Environment:
     ]
     for cx, cy, w, h, deg in boxes:
         s.turned_box(2.5 + cx, 2.5 + cy, w, h, deg)
+    grid = s.grid("obstacle_world")
     return Environment(
-        s.grid("obstacle_world"),
+        grid,
+        grid,
         (1.00, 0.50, 0.0),
-        "5 x 5 m walled square (0.1 m walls) with eight boxes of 0.3-1.2 m, three of them turned",
+        "5 x 5 m walled square (0.1 m walls) with eight boxes of 0.3-1.2 m, three of them "
+        "turned; drawn, as no public map of the paper's obstacle world exists",
     )
 
 
 ENVIRONMENTS: dict[str, Callable[[], Environment]] = {
-    "bedroom": bedroom,
-    "study": study,
-    "garage": garage,
-    "dining_room": dining_room,
+    "bedroom": house_room("bedroom"),
+    "study": house_room("study"),
+    "garage": house_room("garage"),
+    "dining_room": house_room("dining_room"),
     "turtle_world": turtle_world,
     "obstacle_world": obstacle_world,
 }
@@ -334,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
         env = build()
         grid = env.grid
         waypoints = rectangle_waypoints(*env.start)
-        clearance = path_clearance(grid, waypoints)
+        clearance = path_clearance(env.world, waypoints)
         if clearance < env.min_clearance - 1e-9:
             raise SystemExit(
                 f"{name}: the rectangle from {env.start} passes {clearance:.2f} m from an "
@@ -342,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         write_map(grid, maps_dir / f"{name}.yaml")
         scans = simulate_log(
-            grid,
+            env.world,
             waypoints,
             "lds-01",
             rng_seed=SEEDS[name],
@@ -355,7 +400,10 @@ def main(argv: list[str] | None = None) -> int:
         write_csv_log(
             scans_dir / f"{name}.csv",
             scans,
-            comments=["source: simulated by scripts/make_environments.py", f"recorded in: {name}"],
+            comments=[
+                "source: simulated by scripts/make_environments.py on the whole world map",
+                f"recorded in: {name}",
+            ],
         )
         if args.preview is not None:
             args.preview.mkdir(parents=True, exist_ok=True)

@@ -544,10 +544,10 @@ def test_render_refuses_a_huge_image_before_running_the_filter(tmp_path):
             "200",
         ),  # fmt: skip
         "study.yaml",
-        "20800 x 24200 px",
-        "choose a scale of 89 or less",
+        "42600 x 32000 px",
+        "choose a scale of 54 or less",
     )
-    assert "503 M pixels" in line  # 104 x 121 cells at 200 px each
+    assert "1363 M pixels" in line  # 213 x 160 cells at 200 px each
     assert not out.exists()
 
 
@@ -578,7 +578,7 @@ def test_image_scale_allows_exactly_the_pixel_limit():
 def test_simulate_refuses_sizes_and_speeds_beyond_its_bounds(tmp_path, args, message):
     out = tmp_path / "sim.csv"
     result = _invoke(
-        "simulate", "--map", STUDY_MAP, "--rectangle", "0.5,0.45,0", "-o", str(out), *args
+        "simulate", "--map", STUDY_MAP, "--rectangle", "-6.275,-3.375,0", "-o", str(out), *args
     )
     _one_line_error(result, message)
     assert not out.exists()

@@ -178,7 +178,7 @@ def test_keyed_field_reads_each_cells_own_terms(max_dist):
     """Through its key every cell reads the (pz^3, log pz) of its own distance; off the map,
     the terms at laser_likelihood_max_dist."""
     params = AmclParams(laser_likelihood_max_dist=max_dist)
-    grid = read_maps([REPO / "maps" / "garage.yaml"])[0]
+    grid = read_maps([REPO / "maps" / "obstacle_world.yaml"])[0]
     flt = MapFilter(grid, params, 12.0, seed=1)
     model = flt.sensor
     assert model.cell_keys.dtype == np.uint8  # few distances: one byte a cell

@@ -134,10 +134,7 @@ def format_text(result: Recognition) -> str:
     elif result.updates <= 1:
         verdict = "undecided: the robot never moved far enough for a second filter update"
     else:
-        verdict = (
-            f"undecided after {result.updates} filter updates "
-            f"(no belief reached {result.params.belief.threshold})"
-        )
+        verdict = f"undecided after {result.updates} filter updates ({_why_undecided(result)})"
     lines.append("")
     lines.append(f"{verdict} ({result.scans} scans read)" if result.scans else verdict)
     if result.pose is not None:
@@ -289,3 +286,17 @@ def format_evaluation(evaluation) -> str:
     if unknown:
         lines.append(f"({unknown} logs with no known true map are not scored)")
     return "\n".join(lines)
+
+
+def _why_undecided(result: Recognition) -> str:
+    """Which part of the decision rule held the run back: the threshold, or the fit."""
+    belief = result.params.belief
+    leader, top = result.ranking[0] if result.beliefs else (None, 0.0)
+    if top < belief.threshold or belief.decision_rule == "paper":
+        return f"no belief reached {belief.threshold}"
+    fit = result.closest[1] if result.closest is not None else None
+    last = "" if fit is None else f"; its last fit {fit:.2f}"
+    return (
+        f"{leader}'s belief reached {belief.threshold}, but its fit was not >= min_fit "
+        f"{belief.min_fit:.2f} at {belief.explained_updates} consecutive updates{last}"
+    )

@@ -184,3 +184,14 @@ def test_render_past_the_end_of_the_log_is_a_one_line_error(tmp_path):
     assert result.exit_code == 2
     assert "filter updates, fewer than step 100000" in result.output
     assert not out.exists()
+
+
+def test_an_undecided_run_says_whether_the_threshold_or_the_fit_held_it_back():
+    base = ["run", "--maps", MAPS, "--scans", STUDY]
+    held_by_fit = CliRunner().invoke(cli, [*base, "--min-fit", "0"])
+    assert held_by_fit.exit_code == 0, held_by_fit.output
+    assert "study's belief reached 0.95, but its fit was not >= min_fit 0.00 at 2" in (
+        held_by_fit.output
+    )
+    held_by_threshold = CliRunner().invoke(cli, [*base, "--threshold", "1.0"])
+    assert "(no belief reached 1.0)" in held_by_threshold.output

@@ -304,6 +304,15 @@ output_options = _compose(
     ),
 )
 
+record_option = click.option(
+    "--record",
+    type=click.Path(dir_okay=False),
+    default=None,
+    metavar="FILE.mcap",
+    help="Also record the run as a ROS 2 bag in MCAP storage (maps, every map's cloud and "
+    "pose, scan, odometry, belief, decision) for Foxglove, RViz or maprecog replay.",
+)
+
 
 def _parse_value(name: str, text: str):
     """The value of ``--set NAME=TEXT``: TEXT read as YAML, within the params file's bounds."""

@@ -47,13 +47,15 @@ from maprecog.config import COV_NORMS
 @click.option(
     "--particle-topic",
     default=None,
-    help="Bags: nav2_msgs/ParticleCloud or geometry_msgs/PoseArray topic (default: the only one).",
+    help="Bags: nav2_msgs/ParticleCloud or geometry_msgs/PoseArray topic (default: the only "
+    "one); {map} stands for the run's map name, as in a recording's /{map}/particle_cloud.",
 )
 @click.option(
     "--pose-topic",
     default="/amcl_pose",
     show_default=True,
-    help="Bags: the geometry_msgs/PoseWithCovarianceStamped topic.",
+    help="Bags: the geometry_msgs/PoseWithCovarianceStamped topic; {map} stands for the "
+    "run's map name.",
 )
 @json_file_options
 @reports_errors
@@ -79,6 +81,9 @@ def replay(
     Example:
 
         maprecog replay --maps maps/ runs/bedroom runs/study garage=runs/g.bag
+
+        maprecog replay --maps maps/ study=run.mcap garage=run.mcap ... \\
+            --particle-topic '/{map}/particle_cloud' --pose-topic '/{map}/amcl_pose'
     """
     from maprecog.config import BeliefParams
     from maprecog.io.mapserver import read_maps
@@ -110,7 +115,9 @@ def replay(
             )
         if name in recorded:
             raise DataError(f"{item}: a second run for map {name!r}")
-        recorded[name] = read_recorded_run(path, particle_topic, pose_topic)
+        recorded[name] = read_recorded_run(
+            path, named_topic(particle_topic, name), named_topic(pose_topic, name)
+        )
     belief = BeliefParams(
         likelihood=likelihood,
         cov_norm=cov_norm,
@@ -123,3 +130,8 @@ def replay(
         click.echo(f"Warning: {warning}", err=True)
     doc = result_to_dict(result) if as_json else None
     write_result(output, None if as_json else format_text(result) + "\n", doc)
+
+
+def named_topic(topic: str | None, name: str) -> str | None:
+    """``topic`` with ``{map}`` replaced by the map's name (one recording holds every map)."""
+    return None if topic is None else topic.replace("{map}", name)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 
 import click
@@ -26,6 +27,7 @@ from maprecog_cli.options import (
     output_options,
     progress_bar,
     reader_options,
+    record_option,
     scan_options,
 )
 
@@ -43,6 +45,7 @@ from maprecog_cli.options import (
     default=None,
     help="Also draw the belief of every map against the filter update into this PNG.",
 )
+@record_option
 @reports_errors
 def run(
     map_paths,
@@ -57,6 +60,7 @@ def run(
     output,
     progress,
     plot,
+    record,
     **options,
 ) -> None:
     """Run AMCL on every candidate map over the scan log and rank the maps.
@@ -73,6 +77,8 @@ def run(
         maprecog run --maps maps/ --scans log.csv --json | jq .winner
 
         robot_scans | maprecog run --maps maps/ --scans - --jsonl
+
+        maprecog run --maps maps/ --scans scans/study.csv --record run.mcap
     """
     from maprecog.io.csvlog import SkippedRows
     from maprecog.io.mapserver import read_maps
@@ -90,7 +96,7 @@ def run(
         raise DataError("--json and --jsonl exclude each other")
     check_map_paths(map_paths)
     refuse_overwriting_inputs(
-        {"-o": None if jsonl else output, "--plot": plot},
+        {"-o": None if jsonl else output, "--plot": plot, "--record": record},
         {
             "scan log given with --scans": [scans],
             "map given with --maps": map_input_files(map_paths),
@@ -116,7 +122,11 @@ def run(
                 doc = {"type": "decision", **decision_to_dict(record.decision)}
                 dump_json(doc, stdout, indent=None)
 
-    with progress_bar(progress and not jsonl, scans) as bar, interrupt_requests() as pressed:
+    with (
+        progress_bar(progress and not jsonl, scans) as bar,
+        interrupt_requests() as pressed,
+        run_recording(record, grids) as recorder,
+    ):
         # With --jsonl every update is printed as it happens, so the final document
         # leaves the history out and memory stays bounded on an endless stream.
         result = recognise(
@@ -128,6 +138,7 @@ def run(
             on_step=emit_step if jsonl else None,
             keep_history=not jsonl or plot is not None,
             stop_requested=pressed,
+            on_update=None if recorder is None else recorder.observe,
         )
     if skipped.count:
         result.warnings.append(skipped.summary())
@@ -142,6 +153,15 @@ def run(
         return
     text = None if as_json else format_text(result) + "\n"
     write_result(output, text, result_to_dict(result) if as_json else None)
+
+
+def run_recording(path, grids):
+    """The recorder of the run into the MCAP bag ``path``, or a context of None without one."""
+    if path is None:
+        return contextlib.nullcontext()
+    from maprecog.io.recording import RunRecorder
+
+    return RunRecorder(path, grids)
 
 
 def write_result(output, text: str | None, doc: dict | None) -> None:

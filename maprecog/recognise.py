@@ -207,6 +207,12 @@ class Recogniser:
         return record
 
     @property
+    def last_steps(self) -> list[FilterStep] | None:
+        """Every map's filter step of the latest update (pose and covariance in the map
+        frame), so an observer such as a recording can show what each filter holds."""
+        return self._last_steps
+
+    @property
     def updates(self) -> int:
         """Filter updates so far (the history may not be kept)."""
         return self.tracker.updates
@@ -287,6 +293,7 @@ def recognise(
     on_step: Callable[[StepRecord], None] | None = None,
     keep_history: bool = True,
     stop_requested: Callable[[], bool] | None = None,
+    on_update: Callable[[Recogniser, Scan, StepRecord], None] | None = None,
 ) -> Recognition:
     """Run recognition over a scan stream; stop early once decided (unless --no-stop).
 
@@ -298,6 +305,8 @@ def recognise(
     ``stop_requested`` is asked after every scan and at the end: a caller whose
     SIGINT handler records the request (the CLI's does) gets an interrupted result
     even if the KeyboardInterrupt never reached this loop.
+    ``on_update``, after ``on_step``, also gets the recogniser and the scan, so it
+    can read every map's filter (:attr:`Recogniser.filters`, :attr:`Recogniser.last_steps`).
     """
     requested = stop_requested or (lambda: False)
     recogniser = Recogniser(grids, params or RunParams(), keep_history)
@@ -308,6 +317,8 @@ def recognise(
             record = recogniser.feed(scan)
             if record is not None and on_step is not None:
                 on_step(record)
+            if record is not None and on_update is not None:
+                on_update(recogniser, scan, record)
             if recogniser.finished or requested():
                 break
     except TruncatedRowError as err:

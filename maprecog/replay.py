@@ -30,13 +30,13 @@ from typing import BinaryIO
 
 import numpy as np
 
-from maprecog.belief import BeliefTracker, map_step
+from maprecog.belief import NONE, BeliefTracker, map_step
 from maprecog.config import PARTICLE_LIMIT, BeliefParams, RunParams
 from maprecog.errors import MaprecogError, ScanLogError
 from maprecog.grid import MAX_VARIANCE, QUATERNION_TOLERANCE, OccupancyGrid
 from maprecog.io.files import open_regular
 from maprecog.kernels.field import count_not_free
-from maprecog.results import Recognition, StepRecord
+from maprecog.results import Decision, Recognition, StepRecord
 from maprecog.scans import MAX_POSITION, MAX_YAW
 
 MAX_LINE_BYTES = 8192
@@ -272,6 +272,7 @@ def replay_recorded(
     if missing:
         raise MaprecogError(f"no recorded run for map(s) {', '.join(missing)}")
     tracker = BeliefTracker.for_params(len(names), belief)
+    decisions: list[Decision] = []
     iterators = [iter(runs[n]) for n in names]
     history: list[StepRecord] = []
     warnings: list[str] = []
@@ -299,7 +300,11 @@ def replay_recorded(
             for grid, u in zip(grids, updates, strict=True)
         ]
         per_map = dict(zip(names, steps, strict=True))
+        known = len(tracker.decisions)
         probs = tracker.observe(steps)
+        for step, hypothesis in tracker.decisions[known:]:
+            said = None if hypothesis == NONE else names[hypothesis]
+            decisions.append(Decision(step=step, scan_index=updates[0].step, map=said))
         history.append(
             StepRecord(
                 step=tracker.updates,
@@ -336,6 +341,7 @@ def replay_recorded(
         params=RunParams(belief=belief),
         history=history,
         warnings=warnings,
+        decisions=decisions,
     )
 
 

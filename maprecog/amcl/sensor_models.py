@@ -227,9 +227,7 @@ class LikelihoodFieldProbModel(_FieldEndpoints):
 
     def score(self, cloud: ParticleSet, a: int, b: int) -> None:
         n, beams = b - a, self.bx.size
-        if self.params.do_beamskip and (
-            self.scratch.shape[0] < n or self.scratch.shape[1] < beams
-        ):
+        if self.params.do_beamskip and (self.scratch.shape[0] < n or self.scratch.shape[1] < beams):
             self.scratch = np.empty((n, beams), dtype=np.float32)
         sensor.likelihood_field_prob(
             cloud.x[a:b], cloud.y[a:b], cloud.t[a:b], n, self.bx, self.by, self.log_field,

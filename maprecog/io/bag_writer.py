@@ -97,7 +97,7 @@ def write_rosbag(
         if laser_pose is not None:
             static_connection = bag.add(TF_STATIC_TOPIC, TF_MESSAGE, latched=True)
         for count, scan in enumerate(scans, start=1):
-            stamp = _ns_from_seconds(scan.stamp, path)
+            stamp = ns_from_seconds(scan.stamp, path)
             if static_connection is not None and count == 1:
                 mount = bag.transform(stamp, base_frame, laser_frame, laser_pose)
                 bag.write(static_connection, stamp, bag.tf_message([mount]))
@@ -139,7 +139,7 @@ def write_amcl_run(
         pose_connection = bag.add("/amcl_pose", POSE_WITH_COVARIANCE)
         for sample in samples:
             count += 1
-            stamp = _ns_from_seconds(sample.stamp, path)
+            stamp = ns_from_seconds(sample.stamp, path)
             particles = np.asarray(sample.particles, dtype=np.float64).reshape(-1, 3)
             weights = sample.weights
             if weights is None:
@@ -151,7 +151,8 @@ def write_amcl_run(
     return count
 
 
-def _ns_from_seconds(stamp: float, path: str | os.PathLike[str]) -> int:
+def ns_from_seconds(stamp: float, path: str | os.PathLike[str]) -> int:
+    """A stamp in seconds as ROS nanoseconds; a stamp no ROS time can hold names ``path``."""
     if not (math.isfinite(stamp) and 0.0 <= stamp <= MAX_ROS_SECONDS):
         raise ScanLogError(
             f"stamp {stamp!r} cannot be a ROS time (0 to {MAX_ROS_SECONDS} s)", path=path
@@ -161,7 +162,7 @@ def _ns_from_seconds(stamp: float, path: str | os.PathLike[str]) -> int:
 
 
 @contextlib.contextmanager
-def _bag_writer(path: str | os.PathLike[str], version: int, storage: str) -> Iterator[_BagOut]:
+def _bag_writer(path: str | os.PathLike[str], version: int, storage: str) -> Iterator[BagOut]:
     """A bag being written in a temporary sibling folder, renamed to ``path`` on success."""
     target = Path(os.path.abspath(path))
     if version not in (1, 2):
@@ -182,7 +183,7 @@ def _bag_writer(path: str | os.PathLike[str], version: int, storage: str) -> Ite
         )
     try:
         writer.open()
-        yield _BagOut(writer, bag_typestore(version), version, path)
+        yield BagOut(writer, bag_typestore(version), version, path)
         writer.close()
         os.replace(built, target)
     except BaseException:
@@ -193,7 +194,7 @@ def _bag_writer(path: str | os.PathLike[str], version: int, storage: str) -> Ite
         shutil.rmtree(staging, ignore_errors=True)
 
 
-class _BagOut:
+class BagOut:
     """Message building and writing for one open rosbags writer."""
 
     def __init__(

@@ -115,7 +115,6 @@ def render(
         raise DataError("render needs --map, --step and -o (or --maps with --animate OUT.gif)")
     from maprecog.errors import MaprecogError
     from maprecog.io.mapserver import read_map
-    from maprecog.io.registry import open_scans
     from maprecog.recognise import cloud_at
     from maprecog.render import image_scale, render_cloud
 
@@ -129,24 +128,12 @@ def render(
             "params file given with --params": [options["params_file"]],
         },
     )
-    params = build_run_params(
-        likelihood=likelihood,
-        cov_norm="diag",
-        threshold=0.95,
-        min_fit=None,
-        no_stop=True,
-        **options,
-    )
+    params = _drawing_params(likelihood, options)
     grid = read_map(map_path)
     scale = image_scale(grid, scale)  # a drawing too big is refused before the filter runs
     readers = reader_options(scan_topic, odom_topic, odom_frame, base_frame)
     try:
-        stream = compiled_at_first_scan(
-            open_scans(scans, scan_format, readers),
-            params.amcl.laser_model_type,
-            params.threads,
-            lambda: False,
-        )
+        stream = _scan_stream(scans, scan_format, readers, params)
         snap = cloud_at(grid, stream, step, params)
     except MaprecogError as exc:
         if exc.path is None:  # the log ended before the step: name the log
@@ -168,7 +155,6 @@ def animate(map_paths, scans, scan_format, animation, likelihood, options, reade
     """Write the animated GIF of every candidate map over the whole log."""
     from maprecog.animate import animate_run
     from maprecog.io.mapserver import read_maps
-    from maprecog.io.registry import open_scans
 
     if not map_paths:
         raise DataError("--animate needs the candidate maps: give --maps")
@@ -183,21 +169,9 @@ def animate(map_paths, scans, scan_format, animation, likelihood, options, reade
         },
     )
     require_writable_folder(animation)
-    params = build_run_params(
-        likelihood=likelihood,
-        cov_norm="diag",
-        threshold=0.95,
-        min_fit=None,
-        no_stop=True,
-        **options,
-    )
+    params = _drawing_params(likelihood, options)
     grids = read_maps(map_paths)
-    stream = compiled_at_first_scan(
-        open_scans(scans, scan_format, readers),
-        params.amcl.laser_model_type,
-        params.threads,
-        lambda: False,
-    )
+    stream = _scan_stream(scans, scan_format, readers, params)
     animate_run(grids, stream, params, animation)
 
 
@@ -208,3 +182,23 @@ def require_writable_folder(path: str) -> None:
         raise OSError(errno.ENOENT, "its folder does not exist", path)
     if not os.access(folder, os.W_OK):
         raise OSError(errno.EACCES, "its folder is not writable", path)
+
+
+def _drawing_params(likelihood, options):
+    """The run parameters of a drawing: the run's filter, every update (no stop)."""
+    return build_run_params(
+        likelihood=likelihood, cov_norm="diag", threshold=0.95, min_fit=None, no_stop=True,
+        **options,
+    )  # fmt: skip
+
+
+def _scan_stream(scans, scan_format, readers, params):
+    """The log's scans, with the kernels compiled at the first one."""
+    from maprecog.io.registry import open_scans
+
+    return compiled_at_first_scan(
+        open_scans(scans, scan_format, readers),
+        params.amcl.laser_model_type,
+        params.threads,
+        lambda: False,
+    )

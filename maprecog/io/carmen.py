@@ -854,29 +854,23 @@ def _named_values(path: str, line: int) -> Iterator[None]:
 def _mounting(first: _Reading, path: str) -> Pose:
     """The first scan's laser pose in its robot pose's frame, within the mounting bounds."""
     mounting = _relative(first.robot, first.laser)
-    for bound, value in zip(("laser_x", "laser_y", "laser_theta"), mounting, strict=True):
-        problem = value_problem(bound, value)
-        if problem is not None:
-            raise ScanLogError(
-                f"{first.name}'s laser pose in the frame of its robot pose (the laser's "
-                f"mounting): its {bound} {problem}",
-                path=path,
-                line=first.line,
-            )
+    what = f"{first.name}'s laser pose in the frame of its robot pose (the laser's mounting)"
+    _check_bounds(("laser_x", "laser_y", "laser_theta"), mounting, what, path, first.line)
     return mounting
 
 
 def _check_odometry(odom: Pose, reading: _Reading, path: str) -> None:
     """The rebuilt raw odometry must stay within the pose bounds."""
-    for bound, value in zip(POSE_FIELDS, odom, strict=True):
-        problem = value_problem(bound, value)
+    what = "the raw odometry rebuilt from the ODOM lines up to this scan"
+    _check_bounds(POSE_FIELDS, odom, what, path, reading.line)
+
+
+def _check_bounds(names, values, what: str, path: str, line: int) -> None:
+    """Each value within the bound of its field (maprecog.scans), else ScanLogError."""
+    for name, value in zip(names, values, strict=True):
+        problem = value_problem(name, value)
         if problem is not None:
-            raise ScanLogError(
-                f"the raw odometry rebuilt from the ODOM lines up to this scan: its {bound} "
-                f"{problem}",
-                path=path,
-                line=reading.line,
-            )
+            raise ScanLogError(f"{what}: its {name} {problem}", path=path, line=line)
 
 
 def _raw_increment(previous: _Reading, reading: _Reading) -> Pose:
